@@ -1,0 +1,208 @@
+"""The limb-darkened solar disc in Dr.Jit: sampling, radiance, and a Mitsuba emitter.
+
+Directions are handled in the Sun's tangent (gnomonic) plane: a direction towards the
+Sun is t = normalize(c + xi e1 + eta e2), with c the disc centre and (e1, e2) an
+orthonormal basis of the plane normal to it. The disc is the circle xi^2 + eta^2 <=
+tan^2 R. Nothing here takes the arccos of a dot product, whose float32 rounding would
+quantise the limb to ~2.6".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from render.variant import mitsuba
+from scenes import sun as sunlib
+from scenes.schema import Scene
+
+
+@dataclass(frozen=True)
+class DiscModel:
+    """Per-sweep constants of the disc.
+
+    Attributes
+    ----------
+    semidiameter_rad : angular radius R (rad)
+    limb_coefficients : a_k of I(mu)/I(1) = sum_k a_k mu^k
+    central_radiance : L0, disc-centre radiance (W m^-2 nm^-1 sr^-1)
+    """
+
+    semidiameter_rad: float
+    limb_coefficients: tuple[float, ...]
+    central_radiance: float
+
+    @property
+    def tan_radius(self) -> float:
+        return math.tan(self.semidiameter_rad)
+
+
+def disc_model(scene: Scene) -> DiscModel:
+    """The scene's Sun as a :class:`DiscModel`."""
+    r = sunlib.semidiameter_rad(scene.sun.distance_au)
+    coeffs = scene.sun.limb_coefficients
+    return DiscModel(r, coeffs, sunlib.central_radiance(
+        scene.sun.spectral_irradiance_w_m2_nm, r, coeffs))
+
+
+def sun_frames(stage_angle_rad: np.ndarray) -> np.ndarray:
+    """Disc centre c and tangent basis (e1, e2) in the head frame, shape (n, 9), float64.
+
+    Notes
+    -----
+    The stage turns the head by +theta about +y, so the Sun sits at -theta:
+    c = (-sin theta, 0, cos theta), e1 = (cos theta, 0, sin theta), e2 = (0, 1, 0).
+    Light travels along -t and lands at x = +f tan(theta) for an ideal lens.
+    """
+    th = np.asarray(stage_angle_rad, dtype=float)
+    s, c, z, o = np.sin(th), np.cos(th), np.zeros_like(th), np.ones_like(th)
+    return np.stack([-s, z, c, c, z, s, z, o, z], axis=1)
+
+
+def limb_radiance(model: DiscModel, mu2):
+    """L0 I(mu) from mu^2 (Dr.Jit array), Horner's rule in mu."""
+    import drjit as dr
+
+    mu = dr.sqrt(dr.maximum(mu2, 0.0))
+    acc = model.limb_coefficients[-1]
+    for a in reversed(model.limb_coefficients[:-1]):
+        acc = dr.fma(acc, mu, a)
+    return acc * model.central_radiance
+
+
+def sample_disc(model: DiscModel, c, e1, e2, sample):
+    """Sample a direction on the disc, stratified along the measuring axis e1.
+
+    Parameters
+    ----------
+    c, e1, e2 : mi.Vector3f
+        Disc centre and tangent basis (per lane).
+    sample : mi.Point2f
+        Uniform sample in [0, 1)^2; ``sample.x`` alone sets the coordinate along e1.
+
+    Returns
+    -------
+    k : mi.Vector3f
+        Propagation direction (from the Sun), -t.
+    radiance : mi.Float
+        L(t), W m^-2 nm^-1 sr^-1.
+    jacobian : mi.Float
+        dOmega per unit area of the sample square (sr), so that
+        int L dOmega = E[radiance * jacobian].
+
+    Notes
+    -----
+    On the unit disc p = (2 u - 1, (2 v - 1) sqrt(1 - p_x^2)): p_x is uniform, p_y
+    uniform along the chord at p_x, with area element 4 sqrt(1 - p_x^2) du dv. The band's
+    position on the CCD then depends on ``u`` almost alone, so the low-discrepancy
+    stratification of ``u`` is what decides which pixel a path reaches. With
+    (xi, eta) = tan R * p and r^2 = xi^2 + eta^2, dOmega = dxi deta / (1 + r^2)^(3/2) and
+    mu^2 = (1 - |p|^2) / (1 + r^2) exactly (sin rho = r / sqrt(1 + r^2),
+    sin R = tan R / sqrt(1 + tan^2 R)).
+    """
+    import drjit as dr
+
+    px = dr.fma(2.0, sample.x, -1.0)
+    half_chord = dr.sqrt(dr.maximum(1.0 - px * px, 0.0))
+    py = dr.fma(2.0, sample.y, -1.0) * half_chord
+    p2 = px * px + py * py
+    tr = model.tan_radius
+    inv = dr.rsqrt(dr.fma(p2, tr * tr, 1.0))
+    t = dr.normalize(c + e1 * (tr * px) + e2 * (tr * py))
+    mu2 = (1.0 - p2) * inv * inv
+    jac = inv * inv * inv * half_chord * (4.0 * tr * tr)
+    return -t, limb_radiance(model, mu2), jac
+
+
+def tangent_coordinates(c, e1, e2, t):
+    """(xi, eta) of direction t (towards the Sun) in the disc's tangent plane, and t.c."""
+    import drjit as dr
+
+    ct = dr.dot(c, t)
+    return dr.dot(e1, t) / ct, dr.dot(e2, t) / ct, ct
+
+
+def disc_radiance(model: DiscModel, c, e1, e2, t):
+    """Radiance (W m^-2 nm^-1 sr^-1) arriving from direction t (towards the Sun)."""
+    import drjit as dr
+
+    xi, eta, ct = tangent_coordinates(c, e1, e2, t)
+    r2 = xi * xi + eta * eta
+    p2 = r2 / (model.tan_radius**2)
+    inside = (p2 < 1.0) & (ct > 0)
+    return dr.select(inside, limb_radiance(model, (1.0 - p2) / (1.0 + r2)), 0.0)
+
+
+@cache
+def emitter_class(variant: str):
+    """The ``solar_disc`` emitter class for a variant (registered with Mitsuba).
+
+    An infinite emitter: ``eval`` returns the limb-darkened disc's radiance for rays that
+    leave the scene, so Mitsuba's stock integrators can render the same Sun. Its
+    direction is a parameter (``frame``: c, e1, e2) updated per stage angle.
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    assert mi.variant() == variant
+
+    class SolarDisc(mi.Emitter):
+        def __init__(self, props):
+            super().__init__(props)
+            self.model = props["model"] if props.has_property("model") else None
+            self.frame = mi.Float(sun_frames(np.zeros(1)).ravel().astype(np.float32))
+            self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
+
+        def set_model(self, model: DiscModel, frame: np.ndarray):
+            self.model = model
+            self.frame = mi.Float(np.asarray(frame, dtype=np.float32).ravel())
+            dr.make_opaque(self.frame)
+
+        def _basis(self):
+            f = [dr.gather(mi.Float, self.frame, i) for i in range(9)]
+            return mi.Vector3f(f[0:3]), mi.Vector3f(f[3:6]), mi.Vector3f(f[6:9])
+
+        def eval(self, si, active=True):
+            c, e1, e2 = self._basis()
+            return mi.Spectrum(disc_radiance(self.model, c, e1, e2, -si.wi))
+
+        def sample_direction(self, it, sample, active=True):
+            c, e1, e2 = self._basis()
+            k, radiance, jac = sample_disc(self.model, c, e1, e2, sample)
+            ds = dr.zeros(mi.DirectionSample3f)
+            ds.d = -k
+            ds.p = it.p - k * 1e7
+            ds.dist = 1e7
+            ds.delta = False
+            ds.emitter = mi.EmitterPtr(self)
+            ds.pdf = dr.select(jac > 0, dr.rcp(jac), 0.0)
+            return ds, mi.Spectrum(radiance * jac)
+
+        def pdf_direction(self, it, ds, active=True):
+            c, e1, e2 = self._basis()
+            xi, eta, ct = tangent_coordinates(c, e1, e2, ds.d)
+            r2 = xi * xi + eta * eta
+            tr2 = self.model.tan_radius**2
+            inside = (r2 < tr2) & (ct > 0)
+            # solid-angle pdf of sample_disc: (1 + r^2)^(3/2) / (4 tan^2 R sqrt(1 - p_x^2))
+            half_chord = dr.sqrt(dr.maximum(1.0 - xi * xi / tr2, 0.0))
+            return dr.select(inside, (1.0 + r2) ** 1.5 / (4.0 * tr2 * half_chord), 0.0)
+
+        def eval_direction(self, it, ds, active=True):
+            c, e1, e2 = self._basis()
+            return mi.Spectrum(disc_radiance(self.model, c, e1, e2, ds.d))
+
+        def traverse(self, callback):
+            callback.put("frame", self.frame, mi.ParamFlags.NonDifferentiable)
+
+        def parameters_changed(self, keys):
+            pass
+
+        def to_string(self):
+            return "SolarDisc[]"
+
+    mi.register_emitter("solar_disc", lambda props: SolarDisc(props))
+    return SolarDisc

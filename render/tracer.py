@@ -1,0 +1,165 @@
+"""The strip tracer: light paths from the solar disc through the lens onto the CCD.
+
+A forward (light-tracing) estimator built for this instrument. Each path starts on the
+Sun's disc and on the lens's clear aperture, is refracted through the curved and the
+flat face of the Mitsuba lens mesh by the mesh's ``dielectric`` BSDF (transmission only,
+weighted by its Fresnel transmittance instead of choosing a lobe at random), and lands
+on the CCD plane, where its power is binned into the pixel it hits. Continuation rays
+start a hair along the ray itself, never along the surface normal.
+
+Units: lengths in mm; the strips are the pixel-averaged spectral irradiance on the CCD
+in W m^-2 nm^-1 (the Sun's spectral irradiance at the aperture times what the optics do
+to it).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from render.lens import LensGeometry, lens_geometry, lens_mesh
+from render.sun import DiscModel, disc_model, sample_disc, sun_frames
+from render.variant import mitsuba
+from scenes.schema import Scene
+
+#: Continuation rays start this far (mm) along their own direction.
+RAY_STEP_MM = 1e-4
+#: Pixel-bin index of a path that does not reach the CCD (a sweep-independent literal).
+LOST = 2**32 - 1
+
+
+@dataclass(frozen=True)
+class TracerSetup:
+    """Per-sweep constants: geometry, disc, detector binning and sample budget."""
+
+    geom: LensGeometry
+    disc: DiscModel
+    index: float
+    n_pixels: int
+    pitch_mm: float
+    paths_per_frame: int
+    seed: int
+
+
+def sobol_points(n: int, seed: int) -> np.ndarray:
+    """The sweep's scrambled Sobol' point set, (n, 3) uint32, from ``seed`` alone.
+
+    Each frame XORs it with its own random digital shift (:func:`frame_shifts`), which
+    keeps the net's stratification and makes frames independent estimates.
+    """
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x50B0,)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # n need not be a power of two
+        pts = qmc.Sobol(d=3, scramble=True, rng=rng).random(n)
+    return np.minimum(pts * 2.0**32, 2.0**32 - 1).astype(np.uint32)
+
+
+def frame_shifts(frame_index: np.ndarray, seed: int) -> np.ndarray:
+    """Random digital shifts (n, 3) uint32, one ``SeedSequence(seed, (1, frame))`` each."""
+    out = np.empty((len(frame_index), 3), np.uint32)
+    for row, k in enumerate(np.asarray(frame_index, dtype=np.int64)):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, int(k))))
+        out[row] = rng.integers(0, 2**32, size=3, dtype=np.uint32)
+    return out
+
+
+class StripTracer:
+    """Renders irradiance strips for batches of stage angles; kernels compile once.
+
+    Parameters
+    ----------
+    scene : Scene
+        The resolved scene.
+    spp : int, optional
+        Light paths per frame divided by the number of pixels (default ``scene.render``).
+    seed : int, optional
+        Seed of the sweep's point set and of every frame's shift (default ``scene.render``).
+    segments : int, optional
+        Override the mesh's facet count (for convergence studies).
+    """
+
+    def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None,
+                 segments: int | None = None):
+        mi = mitsuba()
+        spp = spp or scene.render.spp
+        self.setup = TracerSetup(
+            geom=lens_geometry(scene, segments), disc=disc_model(scene),
+            index=scene.lens.index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
+            pitch_mm=scene.ccd.pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
+            seed=scene.render.seed if seed is None else seed)
+        self.bsdf = mi.load_dict({"type": "dielectric", "int_ior": self.setup.index,
+                                  "ext_ior": 1.0})
+        self.mesh = lens_mesh(self.setup.geom, self.bsdf)
+        self.mi_scene = mi.load_dict({"type": "scene", "lens": self.mesh})
+        self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
+                                              self.setup.seed).ravel())
+
+    def render(self, stage_angle_rad: np.ndarray, frame_index: np.ndarray) -> np.ndarray:
+        """Irradiance strips (n, n_pixels) float32 in W m^-2 nm^-1 for one batch.
+
+        ``frame_index`` (the frames' positions in their sweep) picks each frame's random
+        shift, so a frame's strip does not depend on which batch it is rendered in.
+        """
+        s = self.setup
+        n = len(stage_angle_rad)
+        gidx, weight = self._trace(sun_frames(stage_angle_rad), frame_shifts(frame_index, s.seed))
+        # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin
+        gidx = np.minimum(gidx, n * s.n_pixels)
+        sums = np.bincount(gidx, weights=weight, minlength=n * s.n_pixels + 1)
+        return (sums[: n * s.n_pixels] / s.pitch_mm).reshape(n, s.n_pixels).astype(np.float32)
+
+    def _trace(self, frames: np.ndarray, shifts: np.ndarray):
+        mi = mitsuba()
+        import drjit as dr
+
+        s, g = self.setup, self.setup.geom
+        n_frames, per = len(frames), s.paths_per_frame
+        frame_buf = mi.Float(frames.astype(np.float32).ravel())
+        shift_buf = mi.UInt32(shifts.ravel())
+
+        idx = dr.arange(mi.UInt32, n_frames * per)
+        f = idx // per
+        j = idx - f * per
+        u = [_to_unit(dr.gather(mi.UInt32, self._points, j * 3 + k)
+                      ^ dr.gather(mi.UInt32, shift_buf, f * 3 + k)) for k in range(3)]
+        fr = [dr.gather(mi.Float, frame_buf, f * 9 + k) for k in range(9)]
+        c, e1, e2 = mi.Vector3f(fr[0:3]), mi.Vector3f(fr[3:6]), mi.Vector3f(fr[6:9])
+
+        # from the Sun through the aperture stop (a slit of the lens's width at its rim)
+        k, radiance, jac = sample_disc(s.disc, c, e1, e2, mi.Point2f(u[0], u[2]))
+        a = (u[1] - 0.5) * g.aperture_mm
+        back = (g.vertex_z_mm + 1.0 - g.rim_z_mm) / -k.z
+        ray = mi.Ray3f(mi.Point3f(a, 0.0, g.rim_z_mm) - k * back, k)
+        # power per unit length along y: L dOmega cos, times the aperture width
+        weight = radiance * jac * -k.z * (g.aperture_mm / per)
+
+        ctx = mi.BSDFContext(mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission)
+        prim_lo, prim_hi = 0, g.n_front
+        active = mi.Bool(True)
+        for _ in range(2):
+            si = self.mi_scene.ray_intersect(ray, active)
+            active &= si.is_valid() & (si.prim_index >= prim_lo) & (si.prim_index < prim_hi)
+            bs, w = self.bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
+            d = si.to_world(bs.wo)
+            weight *= w[0]
+            ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
+            prim_lo, prim_hi = g.n_front, g.n_front + 2
+
+        # onto the CCD plane z = 0
+        t = -ray.o.z / ray.d.z
+        x = ray.o.x + t * ray.d.x
+        pix = mi.Int32(dr.floor(x / s.pitch_mm + 0.5 * s.n_pixels))
+        active &= (pix >= 0) & (pix < s.n_pixels) & (ray.d.z < 0) & (weight > 0)
+        gidx = dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
+        dr.eval(gidx, weight)
+        return gidx.numpy(), np.where(active.numpy(), weight.numpy(), 0.0)
+
+
+def _to_unit(v):
+    """uint32 -> float32 in [0, 1) with 24 random bits (exactly representable)."""
+    mi = mitsuba()
+    return mi.Float(v >> 8) * (1.0 / 16777216.0)

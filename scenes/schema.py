@@ -1,0 +1,173 @@
+"""Typed, frozen, validated scene description: lens, CCD, Sun, stage sweep, render.
+
+Units are part of every key name. Quantities that follow from others (the lens radius
+from its focal length, the CCD distance at best focus, the Sun's angular size) are
+resolved here as computed fields, so a dumped scene is the full resolved configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+
+from scenes import optics, sun
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class Lens(_Frozen):
+    """Plano-convex cylindrical lens, curved face towards the Sun, cylinder axis along y."""
+
+    glass: Literal["N-BK7"] = "N-BK7"
+    focal_length_mm: float = Field(gt=0, description="effective focal length at design wavelength")
+    design_wavelength_nm: float = Field(gt=200, lt=2500)
+    aperture_mm: float = Field(gt=0, description="full clear width across the cylinder (x)")
+    center_thickness_mm: float = Field(gt=0)
+    length_mm: float = Field(gt=0, description="extent along the cylinder axis (y)")
+    segments: int = Field(ge=64, le=4096, description="mesh facets across the aperture")
+    ext_index: float = Field(1.0, ge=1.0, lt=1.1, description="index of the surrounding medium")
+
+    @computed_field
+    @cached_property
+    def design_index(self) -> float:
+        """Glass index relative to the surrounding medium at the design wavelength."""
+        return float(optics.glass_index(self.glass, self.design_wavelength_nm, self.ext_index))
+
+    @computed_field
+    @cached_property
+    def radius_mm(self) -> float:
+        """Radius of the curved face (mm): R = f (n - 1)."""
+        return optics.plano_convex_radius_mm(self.focal_length_mm, self.design_index)
+
+    @computed_field
+    @cached_property
+    def edge_thickness_mm(self) -> float:
+        """Thickness at the aperture edge (mm): centre thickness minus the sag."""
+        return self.center_thickness_mm - optics.sag_mm(self.radius_mm, self.aperture_mm / 2)
+
+    @model_validator(mode="after")
+    def _physical(self) -> Lens:
+        if self.aperture_mm >= 2 * self.radius_mm:
+            raise ValueError(f"lens.aperture_mm: {self.aperture_mm} mm does not fit a face of "
+                             f"radius {self.radius_mm:.3f} mm (must be < 2R)")
+        if self.edge_thickness_mm <= 0:
+            sag = optics.sag_mm(self.radius_mm, self.aperture_mm / 2)
+            raise ValueError(f"lens.center_thickness_mm: {self.center_thickness_mm} mm is not more "
+                             f"than the face's sag {sag:.4f} mm at the aperture edge")
+        return self
+
+    def index_at(self, wavelength_nm: float) -> float:
+        """Glass index relative to the surrounding medium at ``wavelength_nm``."""
+        return float(optics.glass_index(self.glass, wavelength_nm, self.ext_index))
+
+
+class Ccd(_Frozen):
+    """Linear CCD: pixels along x, centred on the optical axis, pixel index rising with x."""
+
+    n_pixels: int = Field(ge=8, le=100_000)
+    pitch_um: float = Field(gt=0, le=1000)
+    pixel_height_um: float = Field(gt=0, le=10_000, description="pixel size along the band (y)")
+    focus: Literal["best", "paraxial"] = "best"
+    defocus_um: float = Field(0.0, ge=-5000, le=5000, description="added to the focus distance; "
+                              "positive moves the CCD away from the lens")
+
+
+class Sun(_Frozen):
+    """The solar disc: size from distance, limb darkening, monochrome irradiance."""
+
+    distance_au: float = Field(1.0, ge=0.9, le=1.1)
+    limb_darkening: Literal["neckel_labs", "linear", "uniform"] = "neckel_labs"
+    linear_u: float = Field(0.6, ge=0.0, le=1.0, description="coefficient of the linear law")
+    wavelength_nm: float = Field(ge=401.97, le=1046.6)
+    spectral_irradiance_1au_w_m2_nm: float = Field(gt=0, description="at normal incidence, 1 AU")
+
+    @computed_field
+    @cached_property
+    def semidiameter_arcsec(self) -> float:
+        """Angular semidiameter (arcsec) at ``distance_au``."""
+        return sun.semidiameter_rad(self.distance_au) / sun.ARCSEC
+
+    @computed_field
+    @cached_property
+    def limb_coefficients(self) -> tuple[float, ...]:
+        """a_k of I(mu)/I(1) = sum_k a_k mu^k at ``wavelength_nm``."""
+        return sun.limb_polynomial(self.limb_darkening, self.wavelength_nm, self.linear_u)
+
+    @computed_field
+    @cached_property
+    def spectral_irradiance_w_m2_nm(self) -> float:
+        """Irradiance at normal incidence at ``distance_au`` (inverse square)."""
+        return self.spectral_irradiance_1au_w_m2_nm / self.distance_au**2
+
+
+class Sweep(_Frozen):
+    """Stage angles, evenly spaced from ``start_deg`` to ``stop_deg`` inclusive.
+
+    Sign convention: the stage turns the sensor head by +angle about its +y axis
+    (right hand), so the Sun appears at -angle about y in the head's frame and its
+    band moves towards higher pixel index: x = +f tan(angle).
+    """
+
+    start_deg: float = Field(ge=-89, le=89)
+    stop_deg: float = Field(ge=-89, le=89)
+    count: int = Field(ge=1, le=10_000_000)
+
+    def angles_rad(self) -> np.ndarray:
+        """The stage angles (rad), float64."""
+        return np.deg2rad(np.linspace(self.start_deg, self.stop_deg, self.count))
+
+
+class Render(_Frozen):
+    """Monte Carlo settings: samples per pixel, seed, frames per kernel launch."""
+
+    spp: int = Field(ge=1, le=1_000_000, description="light paths per frame / n_pixels")
+    seed: int = Field(0, ge=0, lt=2**63)
+    batch_frames: int = Field(64, ge=1, le=100_000)
+
+
+class Scene(_Frozen):
+    """A complete, resolved scene."""
+
+    name: str
+    description: str = ""
+    lens: Lens
+    ccd: Ccd
+    sun: Sun
+    sweep: Sweep
+    render: Render
+
+    @computed_field
+    @cached_property
+    def ccd_distance_mm(self) -> float:
+        """Flat lens face to CCD (mm) at the render wavelength, focus rule plus defocus.
+
+        ``best``: least RMS blur of an on-axis fan by exact meridional tracing
+        (:func:`scenes.optics.best_focus_distance_mm`); ``paraxial``: f' - t/n.
+        """
+        n = self.lens.index_at(self.sun.wavelength_nm)
+        r, t = self.lens.radius_mm, self.lens.center_thickness_mm
+        if self.ccd.focus == "best":
+            d = optics.best_focus_distance_mm(r, t, self.lens.aperture_mm, n)
+        else:
+            d = optics.paraxial_back_focal_distance_mm(r / (n - 1), t, n)
+        return d + self.ccd.defocus_um * 1e-3
+
+    @computed_field
+    @cached_property
+    def pixel_angle_arcsec(self) -> float:
+        """Angle one pixel subtends at the nominal focal length (arcsec): pitch / f."""
+        return self.ccd.pitch_um * 1e-3 / self.lens.focal_length_mm / sun.ARCSEC
+
+    @model_validator(mode="after")
+    def _fits(self) -> Scene:
+        half_field = math.atan(self.ccd.n_pixels * self.ccd.pitch_um * 1e-3 / 2
+                               / self.lens.focal_length_mm)
+        if half_field > math.radians(60):
+            raise ValueError("ccd.n_pixels: the array spans more than +-60 deg of field")
+        return self

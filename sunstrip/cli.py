@@ -1,0 +1,167 @@
+"""The ``sunstrip`` command line: a thin shell over scenes/, render/ and validation/.
+
+Every expected failure (bad scene, bad dataset, bad option) prints one line on stderr
+and exits with status 2; Ctrl-C exits with 130 and keeps what was finished.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Physically based simulator of linear-CCD sun sensors.")
+console = Console(stderr=True)
+out_console = Console()
+
+
+class UsageError(ValueError):
+    """A bad command-line value; the message names the option."""
+
+
+def _fail(message: str, code: int = 2):
+    console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def _guarded(fn):
+    """Turn the known error types into one line and a non-zero exit, never a traceback."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from render.variant import VariantError
+        from scenes.load import SceneError
+        from sunstrip.dataset import DatasetError
+
+        try:
+            return fn(*args, **kwargs)
+        except (SceneError, DatasetError, VariantError, UsageError) as exc:
+            _fail(str(exc))
+        except KeyboardInterrupt:
+            _fail("interrupted; finished batches are kept, run the same command to resume", 130)
+        except OSError as exc:
+            _fail(f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}")
+    return wrapper
+
+
+def parse_angles(text: str) -> tuple[float, float, int]:
+    """``START:STOP:COUNT`` in degrees, e.g. ``-1.2:1.2:901``."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise UsageError(f"--angles-deg: {text!r} is not START:STOP:COUNT "
+                         "(degrees, degrees, integer)") from None
+    return start, stop, count
+
+
+def _progress() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=console,
+                    transient=False)
+
+
+@app.command()
+@_guarded
+def render(
+    config: Annotated[str, typer.Argument(help="scene TOML file or preset name (feng1987)")],
+    out: Annotated[Path, typer.Option("--out", help="run directory to write")],
+    spp: Annotated[int | None, typer.Option(help="samples per pixel (paths/frame / pixels)")]
+    = None,
+    angles_deg: Annotated[str | None, typer.Option(
+        "--angles-deg", help="stage sweep START:STOP:COUNT in degrees")] = None,
+    seed: Annotated[int | None, typer.Option(help="render seed")] = None,
+    variant: Annotated[str | None, typer.Option(
+        help="Mitsuba variant: llvm_ad_mono (default) or cuda_ad_mono")] = None,
+    force: Annotated[bool, typer.Option(help="replace a dataset of another config")] = False,
+):
+    """Render the scene's stage sweep to OUT/frames.exr and OUT/manifest.json."""
+    from render.variant import use_variant
+    from scenes.load import config_hash, load_scene, replace
+    from sunstrip.render_job import existing_hash, run_render
+
+    scene = load_scene(config)
+    updates: dict = {}
+    if spp is not None:
+        updates["render.spp"] = spp
+    if seed is not None:
+        updates["render.seed"] = seed
+    if angles_deg is not None:
+        start, stop, count = parse_angles(angles_deg)
+        updates |= {"sweep.start_deg": start, "sweep.stop_deg": stop, "sweep.count": count}
+    if updates:
+        scene = replace(scene, updates, source="command line")
+    use_variant(variant)
+    if not force and existing_hash(out) == config_hash(scene):
+        console.print(f"{out}: already rendered with this configuration; nothing to do")
+        return
+    with _progress() as bar:
+        task = bar.add_task(f"render {scene.name}", total=scene.sweep.count)
+        manifest = run_render(scene, out, force=force,
+                              on_start=lambda done, total: bar.update(task, completed=done),
+                              progress=lambda n, total: bar.advance(task, n))
+    console.print(f"wrote {out / 'frames.exr'} ({manifest['n_frames']} frames x "
+                  f"{manifest['n_pixels']} pixels, {manifest['wall_time_s']:.1f} s)")
+
+
+@app.command()
+@_guarded
+def inspect(run_dir: Annotated[Path, typer.Argument(help="a run directory")]):
+    """Summarise a run directory and draw RUN_DIR/strips.png."""
+    import numpy as np
+
+    from sunstrip.render_job import IRRADIANCE_UNITS, load_dataset
+    from validation.plots import save_figure, strips_figure
+    from validation.profile import centroid_px
+
+    manifest, frames = load_dataset(run_dir)
+    angles = np.asarray(manifest["stage_angle_deg"])
+    scene = manifest["scene"]
+    pitch_mm = scene["ccd"]["pitch_um"] * 1e-3
+    lit = frames.sum(1) > 0
+    cen = np.full(len(frames), np.nan)
+    cen[lit] = centroid_px(frames[lit])
+    table = Table(title=f"{run_dir}  ({scene['name']})", show_header=False)
+    rows = [
+        ("config hash", manifest["config_hash"][:16]),
+        ("frames x pixels", f"{frames.shape[0]} x {frames.shape[1]}"),
+        ("stage angles", f"{angles.min():+.4f} .. {angles.max():+.4f} deg"),
+        ("samples per pixel", str(manifest["samples_per_pixel"])),
+        ("seed", str(manifest["seed"])),
+        ("peak irradiance", f"{frames.max():.4g} {IRRADIANCE_UNITS}"),
+        ("band power (mean)", f"{(frames.sum(1) * pitch_mm).mean():.4g} {IRRADIANCE_UNITS} mm"),
+        ("centroid range", f"{np.nanmin(cen):.3f} .. {np.nanmax(cen):.3f} px"),
+        ("frames without light", str(int((~lit).sum()))),
+        ("render wall time", f"{manifest['wall_time_s']:.2f} s ({manifest['variant']})"),
+        ("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())),
+    ]
+    for k, v in rows:
+        table.add_row(k, v)
+    out_console.print(table)
+    fig = strips_figure(frames, angles, title=f"{scene['name']}: irradiance strips",
+                        units=IRRADIANCE_UNITS)
+    save_figure(fig, run_dir / "strips.png")
+    out_console.print(f"wrote {run_dir / 'strips.png'}")
+
+
+def main() -> None:  # pragma: no cover - entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

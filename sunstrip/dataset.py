@@ -1,0 +1,313 @@
+"""Dataset files at the edges of the pipeline: atomic writes, strip-stack OpenEXR I/O.
+
+A *strip stack* is a set of named 2-D float32 channels of shape ``(n_rows, n_columns)``:
+one row per stage angle, one column per CCD pixel. It is stored as a single-part OpenEXR
+scanline image (``width = n_columns``, ``height = n_rows``, row 0 first) with FLOAT pixels,
+ZIP compression and free-form string header attributes (``sunstrip_config_hash``,
+``sunstrip_units``, ...).
+
+Notes on the OpenEXR 3.5 Python bindings, learned by experiment:
+
+* ``OpenEXR.File(header, channels)`` mutates ``header`` (adds ``dataWindow`` and
+  ``displayWindow``), so a fresh dict is built per write.
+* The writer ignores array strides: a non C-contiguous view is written in memory order,
+  so arrays are made contiguous before writing.
+* Without ``separate_channels=True`` the reader merges channels named R, G, B (and A) into
+  one "RGB" array.
+* A truncated or corrupt file does not raise from the constructor: it prints a warning on
+  ``sys.stdout`` and yields a file with zero parts. The reader captures that warning (by
+  redirecting ``sys.stdout`` for the duration of the read) and turns it into a
+  :class:`DatasetError`; the C library's own messages still go to file descriptor 2.
+* EXR has no checksums, and ZIP stores a chunk raw when it does not compress (e.g. noisy
+  data), so damage inside such a chunk reads back silently as wrong values.
+* Output is byte-identical for identical input: no time stamp is written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import secrets
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import OpenEXR
+
+__all__ = [
+    "DatasetError",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "read_strips_exr",
+    "write_strips_exr",
+]
+
+EXR_MAGIC = bytes.fromhex("762f3101")
+"""First four bytes of every OpenEXR file (20000630 as a little-endian int32)."""
+
+_STANDARD_ATTRIBUTES = frozenset(
+    {
+        "channels",
+        "chunkCount",
+        "compression",
+        "dataWindow",
+        "displayWindow",
+        "lineOrder",
+        "multiView",
+        "name",
+        "pixelAspectRatio",
+        "screenWindowCenter",
+        "screenWindowWidth",
+        "tiles",
+        "type",
+        "version",
+        "view",
+    }
+)
+
+
+class DatasetError(Exception):
+    """A dataset file is missing, unreadable or malformed.
+
+    The message is a single line of the form ``"<path>: <reason>"``.
+    """
+
+
+def _one_line(text: str) -> str:
+    """Collapse all whitespace runs (newlines included) to single spaces."""
+    return " ".join(text.split())
+
+
+def _temp_path(path: str | os.PathLike[str], suffix: str) -> str:
+    """Return a unique hidden temp path next to ``path``: ``.<name>.<token><suffix>``."""
+    directory, name = os.path.split(os.path.abspath(path))
+    return os.path.join(directory, f".{name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
+
+
+def _fsync_file(path: str) -> None:
+    """Flush the file at ``path`` to stable storage."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _remove_quietly(path: str) -> None:
+    """Remove ``path`` if it exists; never raise."""
+    with contextlib.suppress(OSError):
+        os.remove(path)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically.
+
+    The bytes go to a hidden temp file in the same directory (``.<name>.<token>.tmp``),
+    which is flushed, fsynced and then renamed onto ``path`` with :func:`os.replace`.
+    Readers see either the old file or the complete new one, never a partial write.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file. Its directory must exist.
+    data : bytes
+        Complete file content.
+
+    Raises
+    ------
+    OSError
+        If the temp file cannot be written or renamed; the temp file is removed and the
+        target is left untouched.
+    """
+    tmp = _temp_path(path, ".tmp")
+    try:
+        with open(tmp, "xb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically.
+
+    Formatting is fixed so that equal objects give byte-identical files: 2-space indent,
+    keys in insertion order, ASCII only, one trailing newline.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file. Its directory must exist.
+    obj : Any
+        JSON-serialisable object. NaN and infinities are rejected.
+
+    Raises
+    ------
+    ValueError
+        If ``obj`` contains NaN or an infinity (nothing is written).
+    TypeError
+        If ``obj`` is not JSON-serialisable (nothing is written).
+    OSError
+        As for :func:`atomic_write_bytes`.
+    """
+    text = json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    atomic_write_bytes(path, text.encode("ascii"))
+
+
+def _validate_channels(channels: Mapping[str, np.ndarray]) -> None:
+    """Check that the strip channels are non-empty 2-D float32 arrays of one shape."""
+    if not channels:
+        raise ValueError("channels: at least one channel is required")
+    shapes = set()
+    for name, array in channels.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"channel name {name!r}: must be a non-empty string")
+        if not isinstance(array, np.ndarray) or array.dtype != np.float32:
+            dtype = getattr(array, "dtype", type(array).__name__)
+            raise ValueError(f"channel {name!r}: expected a float32 ndarray, got {dtype}")
+        if array.ndim != 2 or 0 in array.shape:
+            raise ValueError(
+                f"channel {name!r}: expected a non-empty 2-D array, got shape {array.shape}"
+            )
+        shapes.add(array.shape)
+    if len(shapes) != 1:
+        raise ValueError(f"channels: all channels must have the same shape, got {sorted(shapes)}")
+
+
+def _validate_attributes(attributes: Mapping[str, str]) -> None:
+    """Check that header attributes are custom string-to-string pairs."""
+    for key, value in attributes.items():
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"attribute name {key!r}: must be a non-empty string")
+        if key in _STANDARD_ATTRIBUTES:
+            raise ValueError(f"attribute {key!r}: reserved OpenEXR attribute name")
+        if not isinstance(value, str):
+            raise ValueError(f"attribute {key!r}: value must be str, got {type(value).__name__}")
+
+
+def write_strips_exr(
+    path: str | os.PathLike[str],
+    channels: Mapping[str, np.ndarray],
+    attributes: Mapping[str, str],
+) -> None:
+    """Write a strip stack to an OpenEXR file atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target ``.exr`` file. Its directory must exist.
+    channels : Mapping[str, numpy.ndarray]
+        Channel name -> float32 array of shape ``(n_rows, n_columns)``: one row per stage
+        angle, one column per CCD pixel. Values are stored bit-exactly (FLOAT pixels, NaN
+        and infinities included); units are whatever ``attributes`` declare, e.g.
+        irradiance in W m^-2 nm^-1.
+    attributes : Mapping[str, str]
+        Custom string header attributes, e.g. ``{"sunstrip_units": "W m^-2 nm^-1"}``.
+        Standard OpenEXR attribute names are reserved.
+
+    Raises
+    ------
+    ValueError
+        If a channel is not a non-empty 2-D float32 array, shapes differ, or an attribute
+        is not a custom ``str -> str`` pair. Nothing is written.
+    OSError, RuntimeError
+        If writing fails; the target is left untouched and no temp file remains.
+    """
+    _validate_channels(channels)
+    _validate_attributes(attributes)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header.update(attributes)
+    pixels = {name: np.ascontiguousarray(array) for name, array in channels.items()}
+    tmp = _temp_path(path, ".tmp.exr")
+    try:
+        OpenEXR.File(header, pixels).write(tmp)
+        _fsync_file(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+
+
+def _check_magic(path: str) -> None:
+    """Raise DatasetError unless ``path`` is a readable file starting with the EXR magic."""
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({_one_line(exc.strerror or str(exc))})") from None
+    if magic != EXR_MAGIC:
+        raise DatasetError(f"{path}: not an OpenEXR file")
+
+
+def _open_exr(path: str) -> OpenEXR.File:
+    """Open a single-part EXR file, turning every read failure into DatasetError."""
+    warnings = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(warnings):
+            exr = OpenEXR.File(path, separate_channels=True)
+    except Exception as exc:
+        raise DatasetError(f"{path}: truncated or corrupt ({_one_line(str(exc))})") from exc
+    if len(exr.parts) != 1:
+        reason = _one_line(warnings.getvalue()) or f"{len(exr.parts)} image parts, expected 1"
+        raise DatasetError(f"{path}: truncated or corrupt ({reason})")
+    return exr
+
+
+def _float32_pixels(path: str, name: str, channel: OpenEXR.Channel) -> np.ndarray:
+    """Return a channel's pixels, raising DatasetError unless they are FLOAT."""
+    pixels = channel.pixels
+    if not isinstance(pixels, np.ndarray) or pixels.dtype != np.float32 or pixels.ndim != 2:
+        raise DatasetError(f"{path}: channel {name!r} is not a 2-D FLOAT channel")
+    return pixels
+
+
+def read_strips_exr(
+    path: str | os.PathLike[str], channel: str | None = None
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Read a strip stack written by :func:`write_strips_exr`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        OpenEXR file.
+    channel : str, optional
+        Name of the only channel to return; all channels when None.
+
+    Returns
+    -------
+    channels : dict[str, numpy.ndarray]
+        Channel name -> float32 array of shape ``(height, width)`` = ``(n_rows, n_columns)``,
+        row 0 being the first row written. Names are in the file's (sorted) order.
+    attributes : dict[str, str]
+        The custom string header attributes; standard OpenEXR attributes and non-string
+        values are left out.
+
+    Raises
+    ------
+    DatasetError
+        If the file is missing or unreadable, is not an OpenEXR file, is truncated or
+        corrupt, lacks ``channel``, or holds a non-FLOAT channel. The message is one line
+        naming the file and the reason.
+    """
+    name = os.fspath(path)
+    _check_magic(name)
+    exr = _open_exr(name)
+    found = exr.channels()
+    if channel is not None:
+        if channel not in found:
+            raise DatasetError(f"{name}: no channel {channel!r}")
+        found = {channel: found[channel]}
+    pixels = {key: _float32_pixels(name, key, value) for key, value in found.items()}
+    attributes = {
+        key: value
+        for key, value in exr.header().items()
+        if key not in _STANDARD_ATTRIBUTES and isinstance(value, str)
+    }
+    return pixels, attributes

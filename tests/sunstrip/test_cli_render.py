@@ -1,0 +1,139 @@
+"""`sunstrip render` / `inspect`: files, atomic resume after an interrupt, one-line errors."""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import sunstrip.render_job as job
+from scenes.load import PRESET_DIR, config_hash, load_scene
+from sunstrip.cli import app
+from sunstrip.dataset import read_strips_exr
+
+runner = CliRunner()
+
+
+def _small_scene(tmp_path, **render):
+    data = tomllib.loads((PRESET_DIR / "feng1987.toml").read_text())
+    data["sweep"] = {"start_deg": -1.2, "stop_deg": 1.2, "count": 13}
+    data["render"] = {"spp": 8, "seed": 3, "batch_frames": 4} | render
+    path = tmp_path / "small.toml"
+    lines = []
+    for table, values in data.items():
+        if isinstance(values, dict):
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+        else:
+            lines.insert(0, f"{table} = {json.dumps(values)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_render_writes_frames_and_manifest(tmp_path):
+    cfg = _small_scene(tmp_path)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    channels, attrs = read_strips_exr(out / "frames.exr")
+    frames = channels["irradiance"]
+    assert frames.shape == (13, 150) and frames.dtype == np.float32
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert attrs["sunstrip_config_hash"] == manifest["config_hash"] == config_hash(load_scene(cfg))
+    assert "W m^-2 nm^-1" in attrs["sunstrip_units"]
+    assert manifest["stage_angle_deg"][0] == -1.2 and len(manifest["stage_angle_deg"]) == 13
+    assert manifest["samples_per_pixel"] == 8 and manifest["seed"] == 3
+    assert set(manifest["versions"]) >= {"sunstrip", "mitsuba", "drjit"}
+    assert manifest["scene"]["lens"]["radius_mm"] > 0 and manifest["wall_time_s"] > 0
+    assert not list(out.glob(".partial-*"))
+
+    again = runner.invoke(app, ["render", str(cfg), "--out", str(out)])
+    assert again.exit_code == 0 and "nothing to do" in again.output
+
+    result = runner.invoke(app, ["inspect", str(out)])
+    assert result.exit_code == 0, result.output
+    assert (out / "strips.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "13 x 150" in result.output
+
+
+def test_interrupted_render_resumes_to_the_same_file(tmp_path, monkeypatch):
+    cfg = _small_scene(tmp_path)
+    whole = tmp_path / "whole"
+    assert runner.invoke(app, ["render", str(cfg), "--out", str(whole)]).exit_code == 0
+
+    calls = {"n": 0}
+    real = job.render_batches
+
+    def interrupted(*args, **kwargs):
+        for item in real(*args, **kwargs):
+            if calls["n"] == 2:
+                raise KeyboardInterrupt
+            calls["n"] += 1
+            yield item
+
+    monkeypatch.setattr(job, "render_batches", interrupted)
+    cut = tmp_path / "cut"
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(cut)])
+    assert result.exit_code == 130 and "resume" in result.output
+    assert not (cut / "frames.exr").exists()
+    assert len(list(cut.glob(".partial-*/batch_*.npy"))) == 2
+
+    monkeypatch.setattr(job, "render_batches", real)
+    rendered = []
+    monkeypatch.setattr(job, "render_batches",
+                        lambda *a, **k: (rendered.append(b) or (b, s) for b, s in real(*a, **k)))
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(cut)])
+    assert result.exit_code == 0, result.output
+    assert sorted(rendered) == [2, 3]  # only the two unfinished batches
+    assert (cut / "frames.exr").read_bytes() == (whole / "frames.exr").read_bytes()
+
+
+def test_spp_and_angle_options(tmp_path):
+    cfg = _small_scene(tmp_path)
+    out = tmp_path / "opt"
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(out), "--spp", "4",
+                                 "--angles-deg", "0:0.5:3"])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["samples_per_pixel"] == 4
+    assert manifest["stage_angle_deg"] == pytest.approx([0.0, 0.25, 0.5])
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["render", "no/such.toml", "--out", "x"], "no such scene file"),
+    (["render", "feng1987", "--out", "x", "--angles-deg", "1:2"], "--angles-deg"),
+    (["render", "feng1987", "--out", "x", "--angles-deg", "-95:0:5"], "sweep.start_deg"),
+    (["render", "feng1987", "--out", "x", "--spp", "0"], "render.spp"),
+    (["inspect", "does-not-exist"], "manifest.json: missing"),
+])
+def test_bad_input_is_one_line_and_nonzero(tmp_path, monkeypatch, args, needle):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    text = result.output.strip()
+    assert needle in text and "Traceback" not in text
+    assert len(text.splitlines()) == 1
+
+
+def test_other_configuration_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    cfg = _small_scene(tmp_path)
+    assert runner.invoke(app, ["render", str(cfg), "--out", str(out)]).exit_code == 0
+    before = (out / "frames.exr").read_bytes()
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(out), "--spp", "5"])
+    assert result.exit_code == 2 and "--force" in result.output
+    assert (out / "frames.exr").read_bytes() == before
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(out), "--spp", "5", "--force"])
+    assert result.exit_code == 0
+    assert json.loads((out / "manifest.json").read_text())["samples_per_pixel"] == 5
+
+
+def test_corrupt_frames_file_is_reported(tmp_path):
+    out = tmp_path / "run"
+    cfg = _small_scene(tmp_path)
+    assert runner.invoke(app, ["render", str(cfg), "--out", str(out)]).exit_code == 0
+    data = (out / "frames.exr").read_bytes()
+    (out / "frames.exr").write_bytes(data[: len(data) // 2])
+    result = runner.invoke(app, ["inspect", str(out)])
+    assert result.exit_code == 2 and "frames.exr" in result.output

@@ -1,0 +1,168 @@
+"""Validation figures built from arrays.
+
+Every function builds its figure with :class:`matplotlib.figure.Figure` directly (never
+``pyplot``), so it works headless and leaves no global state behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import secrets
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+__all__ = ["save_figure", "strips_figure"]
+
+_DEFAULT_PROFILE_COUNT = 5
+_PNG_DPI = 120
+
+
+def _default_profile_rows(n_rows: int) -> list[int]:
+    """Return up to five row indices spread evenly from the first row to the last."""
+    count = min(_DEFAULT_PROFILE_COUNT, n_rows)
+    return sorted({int(i) for i in np.linspace(0, n_rows - 1, count).round()})
+
+
+def _angle_extent(stage_angle_deg: np.ndarray) -> tuple[float, float]:
+    """Return the (first, last) image edges in deg: row centres at the stage angles."""
+    if stage_angle_deg.size == 1:
+        half_step = 0.5
+    else:
+        half_step = 0.5 * (stage_angle_deg[-1] - stage_angle_deg[0]) / (stage_angle_deg.size - 1)
+    return float(stage_angle_deg[0] - half_step), float(stage_angle_deg[-1] + half_step)
+
+
+def _check_strips(irradiance: np.ndarray, stage_angle_deg: np.ndarray) -> None:
+    """Raise ValueError unless the strip stack is 2-D with one stage angle per row."""
+    if irradiance.ndim != 2 or 0 in irradiance.shape:
+        raise ValueError(f"irradiance: expected a non-empty 2-D array, got {irradiance.shape}")
+    if stage_angle_deg.shape != (irradiance.shape[0],):
+        raise ValueError(
+            f"stage_angle_deg: expected shape ({irradiance.shape[0]},), "
+            f"got {stage_angle_deg.shape}"
+        )
+
+
+def _check_rows(rows: Sequence[int], n_rows: int) -> None:
+    """Raise ValueError unless every profile row index lies in ``0..n_rows - 1``."""
+    bad = [row for row in rows if not 0 <= row < n_rows]
+    if bad:
+        raise ValueError(f"profile_rows: out of range 0..{n_rows - 1}: {bad}")
+
+
+def strips_figure(
+    irradiance: np.ndarray,
+    stage_angle_deg: np.ndarray,
+    *,
+    profile_rows: Sequence[int] | None = None,
+    title: str = "",
+    units: str = "W m^-2 nm^-1",
+) -> Figure:
+    """Plot a strip stack as an image next to a few of its profiles.
+
+    Left panel: the stack as an image, pixel index on x and stage angle on y, with a
+    colorbar in ``units``; the Sun's band shows as a diagonal line. Right panel: irradiance
+    versus pixel index for the rows in ``profile_rows``, labelled with their stage angles.
+
+    Parameters
+    ----------
+    irradiance : numpy.ndarray
+        Array of shape ``(n_rows, n_pixels)``: one row per stage angle, one column per CCD
+        pixel, in ``units``.
+    stage_angle_deg : numpy.ndarray
+        Stage angle of each row in deg, shape ``(n_rows,)``, evenly spaced (the image
+        assumes uniform rows).
+    profile_rows : Sequence[int], optional
+        Row indices to draw as profiles; by default five rows spread evenly over the sweep.
+    title : str, optional
+        Figure title; none when empty.
+    units : str, optional
+        Irradiance units for the colorbar and profile axis labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, with the image, its colorbar and the profile axes.
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree or a profile row is out of range.
+    """
+    irradiance = np.asarray(irradiance)
+    stage_angle_deg = np.asarray(stage_angle_deg, dtype=np.float64)
+    _check_strips(irradiance, stage_angle_deg)
+    n_rows, n_pixels = irradiance.shape
+    rows = _default_profile_rows(n_rows) if profile_rows is None else list(profile_rows)
+    _check_rows(rows, n_rows)
+
+    fig = Figure(figsize=(12.0, 4.8), layout="constrained")
+    ax_image, ax_profiles = fig.subplots(1, 2, width_ratios=(1.0, 1.2))
+    first_edge, last_edge = _angle_extent(stage_angle_deg)
+    image = ax_image.imshow(
+        irradiance,
+        origin="lower",
+        extent=(-0.5, n_pixels - 0.5, first_edge, last_edge),
+        aspect="auto",
+        interpolation="nearest",
+    )
+    fig.colorbar(image, ax=ax_image, label=units)
+    ax_image.set_xlabel("pixel index")
+    ax_image.set_ylabel("stage angle [deg]")
+    ax_image.set_title("strip stack")
+
+    pixel_index = np.arange(n_pixels)
+    for row in rows:
+        ax_profiles.plot(pixel_index, irradiance[row], label=f"{stage_angle_deg[row]:.2f} deg")
+    ax_profiles.set_xlim(-0.5, n_pixels - 0.5)
+    ax_profiles.set_xlabel("pixel index")
+    ax_profiles.set_ylabel(f"irradiance [{units}]")
+    ax_profiles.set_title("profiles")
+    if rows:
+        ax_profiles.legend(title="stage angle", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to a hidden temp file beside ``path``, fsync it, rename it onto ``path``."""
+    directory, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(directory, f".{name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "xb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def save_figure(fig: Figure, path: str | os.PathLike[str]) -> None:
+    """Save ``fig`` as a PNG at 120 dpi, atomically.
+
+    The image is rendered in memory first, so a rendering error never touches ``path``,
+    and the file is replaced in one rename, so readers never see a partial PNG.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        Figure to save.
+    path : str or os.PathLike
+        Target PNG file. Its directory must exist.
+
+    Raises
+    ------
+    OSError
+        If writing fails; ``path`` is left untouched and no temp file remains.
+    """
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=_PNG_DPI)
+    _atomic_write(path, buffer.getvalue())
