@@ -152,7 +152,7 @@ def emitter_class(variant: str):
     class SolarDisc(mi.Emitter):
         def __init__(self, props):
             super().__init__(props)
-            self.model = props["model"] if props.has_property("model") else None
+            self.model = props["model"] if "model" in props else None
             self.frame = mi.Float(sun_frames(np.zeros(1)).ravel().astype(np.float32))
             self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
 

@@ -66,6 +66,23 @@ def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> Scene:
         raise SceneError(f"{source}: {_one_line(exc)}") from None
 
 
+def scene_from_resolved(resolved: dict[str, Any], source: str = "<manifest>") -> Scene:
+    """A Scene from a resolved dump (as in a manifest): computed fields are dropped."""
+    return scene_from_dict(_drop_computed(Scene, resolved), source=source)
+
+
+def _drop_computed(model, data: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in data.items():
+        if key in model.model_computed_fields:
+            continue
+        field = model.model_fields.get(key)
+        sub = field.annotation if field else None
+        nested = isinstance(value, dict) and isinstance(sub, type) and hasattr(sub, "model_fields")
+        out[key] = _drop_computed(sub, value) if nested else value
+    return out
+
+
 def scene_inputs(scene: Scene) -> dict[str, Any]:
     """The scene's own keys (no computed fields), ready for :func:`scene_from_dict`."""
     return scene.model_dump(mode="json", exclude_computed_fields=True)
@@ -89,13 +106,23 @@ def resolved_dict(scene: Scene) -> dict[str, Any]:
 
 
 def config_hash(scene: Scene) -> str:
-    """SHA-256 (hex) of everything that determines the rendered frames.
+    """SHA-256 (hex) of everything that determines the rendered (irradiance) frames.
 
-    The name and description are left out, so renaming a scene keeps its cache.
+    The name, the description and the detector are left out, so renaming a scene or
+    changing its detector keeps the render's cache.
     """
     data = scene_inputs(scene)
-    data.pop("name")
-    data.pop("description")
+    for key in ("name", "description", "detector"):
+        data.pop(key)
+    return _hash(data)
+
+
+def detector_hash(scene: Scene) -> str:
+    """SHA-256 (hex) of the detector parameters (they determine the exposed frames)."""
+    return _hash(scene_inputs(scene)["detector"])
+
+
+def _hash(data: dict) -> str:
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()
 

@@ -131,6 +131,45 @@ class Render(_Frozen):
     batch_frames: int = Field(64, ge=1, le=100_000)
 
 
+class Detector(_Frozen):
+    """The CCD's conversion of irradiance into DN: electrons, noise, full well, ADC.
+
+    ``noise_model = "physical"``: shot noise (Gaussian with variance = mean, or exact
+    Poisson) plus Gaussian read noise, in electrons. ``"paper"``: the paper's own
+    specification, white Gaussian noise of sigma = ``paper_delta`` x the strip's peak
+    output (``paper_delta_reading = "sigma"``) or of sigma = delta / 3, reading delta as the
+    maximum fluctuation (``"three_sigma"``). The fixed pattern (PRNU, dark signal) and the
+    full well and ADC apply in both.
+    """
+
+    noise_model: Literal["physical", "paper"] = "physical"
+    exposure_time_ms: float = Field(gt=0, le=1e6)
+    band_width_nm: float = Field(gt=0, le=2000, description="in-band rate = rate at the "
+                                 "render wavelength x this width")
+    attenuation_od: float = Field(0.0, ge=0, le=15, description="neutral-density optical "
+                                  "density in front of the CCD")
+    quantum_efficiency: float = Field(gt=0, le=1, description="electrons per photon")
+    prnu_sigma: float = Field(ge=0, le=0.5, description="relative rms of the PRNU map")
+    dark_current_e_per_s: float = Field(ge=0, le=1e9)
+    dark_nonuniformity_sigma: float = Field(0.0, ge=0, le=1, description="relative rms DSNU")
+    read_noise_e: float = Field(ge=0, le=1e6)
+    full_well_e: float = Field(gt=0, le=1e9)
+    gain_e_per_dn: float = Field(gt=0, le=1e6)
+    bias_dn: float = Field(ge=0, le=1e6)
+    adc_bits: int = Field(ge=4, le=24)
+    shot_noise: Literal["gaussian", "poisson"] = "gaussian"
+    paper_delta: float = Field(0.01, gt=0, lt=1, description="relative fluctuation")
+    paper_delta_reading: Literal["sigma", "three_sigma"] = "sigma"
+    sensor_seed: int = Field(0, ge=0, lt=2**63, description="seed of the fixed pattern")
+
+    @model_validator(mode="after")
+    def _adc_fits(self) -> Detector:
+        if self.bias_dn >= 2**self.adc_bits - 1:
+            raise ValueError(f"detector.bias_dn: {self.bias_dn} DN does not fit a "
+                             f"{self.adc_bits}-bit ADC (max {2**self.adc_bits - 1} DN)")
+        return self
+
+
 class Scene(_Frozen):
     """A complete, resolved scene."""
 
@@ -141,6 +180,7 @@ class Scene(_Frozen):
     sun: Sun
     sweep: Sweep
     render: Render
+    detector: Detector
 
     @computed_field
     @cached_property

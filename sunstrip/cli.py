@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -34,7 +35,7 @@ class UsageError(ValueError):
 
 
 def _fail(message: str, code: int = 2):
-    console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -121,8 +122,49 @@ def render(
 
 @app.command()
 @_guarded
-def inspect(run_dir: Annotated[Path, typer.Argument(help="a run directory")]):
-    """Summarise a run directory and draw RUN_DIR/strips.png."""
+def expose(
+    run_dir: Annotated[Path, typer.Argument(help="a rendered run directory")],
+    realizations: Annotated[int, typer.Option(help="noisy frames K per stage angle")] = 1,
+    seed: Annotated[int, typer.Option(help="seed of the temporal noise")] = 0,
+    detector: Annotated[Path | None, typer.Option(
+        help="TOML file whose [detector] keys replace the scene's")] = None,
+    workers: Annotated[int | None, typer.Option(help="processes (default: all CPUs)")] = None,
+):
+    """Turn RUN_DIR/frames.exr into CCD frames in DN: RUN_DIR/exposed.exr."""
+    from sunstrip.expose_job import EXPOSED, read_detector_table, run_expose
+
+    if realizations < 1:
+        raise UsageError(f"--realizations: {realizations} must be >= 1")
+    if seed < 0:
+        raise UsageError(f"--seed: {seed} must be >= 0")
+    det = read_detector_table(detector) if detector else None
+    bar = _progress()
+    task = bar.add_task("expose", total=None)
+
+    def start(n_frames: int) -> None:
+        bar.update(task, total=n_frames)
+        bar.start()
+
+    try:
+        manifest = run_expose(run_dir, realizations=realizations, noise_seed=seed, detector=det,
+                              detector_source=str(detector), workers=workers, on_start=start,
+                              progress=lambda n: bar.advance(task, n))
+    finally:
+        bar.stop()
+    info = manifest["exposure"]
+    console.print(f"wrote {run_dir / EXPOSED} ({manifest['n_frames']} frames x "
+                  f"{realizations} realizations, "
+                  f"{info['wall_time_s']:.2f} s, {info['strips_per_s']:.3g} strips/s)")
+
+
+@app.command()
+@_guarded
+def inspect(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory")],
+    ptc: Annotated[bool, typer.Option(
+        "--ptc", help="draw the photon transfer curve of the dataset's detector")] = False,
+):
+    """Summarise a run directory; draw RUN_DIR/strips.png (and exposed.png, ptc.png)."""
     import numpy as np
 
     from sunstrip.render_job import IRRADIANCE_UNITS, load_dataset
@@ -150,6 +192,8 @@ def inspect(run_dir: Annotated[Path, typer.Argument(help="a run directory")]):
         ("render wall time", f"{manifest['wall_time_s']:.2f} s ({manifest['variant']})"),
         ("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())),
     ]
+    if "exposure" in manifest:
+        rows += _exposure_rows(run_dir, manifest, angles, title=scene["name"])
     for k, v in rows:
         table.add_row(k, v)
     out_console.print(table)
@@ -157,6 +201,74 @@ def inspect(run_dir: Annotated[Path, typer.Argument(help="a run directory")]):
                         units=IRRADIANCE_UNITS)
     save_figure(fig, run_dir / "strips.png")
     out_console.print(f"wrote {run_dir / 'strips.png'}")
+    if ptc:
+        _inspect_ptc(run_dir, manifest)
+
+
+def _exposure_rows(run_dir: Path, manifest: dict, angles, title: str) -> list[tuple[str, str]]:
+    import numpy as np
+
+    from sunstrip.expose_job import load_exposed
+    from validation.plots import exposed_figure, save_figure
+
+    _, dn, flags = load_exposed(run_dir)
+    info = manifest["exposure"]
+    det = info["detector"]
+    first = np.asarray(dn[:, 0])
+    save_figure(exposed_figure(first, np.asarray(flags[:, 0]), angles,
+                               title=f"{title}: exposed frames (realization 0)"),
+                run_dir / "exposed.png")
+    flagged = int(np.count_nonzero(np.asarray(flags)))
+    return [
+        ("exposed", f"{dn.shape[0]} frames x {dn.shape[1]} realizations, noise seed "
+                    f"{info['noise_seed']}, {det['noise_model']} noise"),
+        ("DN range", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit ADC, "
+                     f"bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
+        ("flagged pixels", f"{flagged} of {dn.size}"),
+        ("expose wall time", f"{info['wall_time_s']:.2f} s ({info['strips_per_s']:.3g} "
+                             "strips/s)"),
+        ("exposed figure", str(run_dir / "exposed.png")),
+    ]
+
+
+def _inspect_ptc(run_dir: Path, manifest: dict) -> None:
+    from detector.model import conversion
+    from detector.ptc import flat_field_pairs, photon_transfer
+    from scenes.load import replace, scene_from_resolved
+    from validation.plots import ptc_figure, save_figure
+
+    scene = scene_from_resolved(manifest["scene"])
+    if "exposure" in manifest:
+        scene = replace(scene, {f"detector.{k}": v for k, v in
+                                manifest["exposure"]["detector"].items()})
+    det = scene.detector
+    if det.noise_model != "physical":
+        scene = replace(scene, {"detector.noise_model": "physical"})
+        console.print("photon transfer: the detector's physical noise model is used "
+                      "(the dataset's is the paper's white noise)")
+    det = scene.detector
+    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
+    dn, flags = flat_field_pairs(det, scene.ccd, scene.sun.wavelength_nm, conv)
+    result = photon_transfer(dn, flags, det.bias_dn)
+    save_figure(ptc_figure(result.mean_dn, result.var_dn2, result.used,
+                           gain_e_per_dn=result.gain_e_per_dn, read_noise_e=result.read_noise_e,
+                           configured_gain_e_per_dn=det.gain_e_per_dn,
+                           configured_read_noise_e=det.read_noise_e,
+                           title=f"{scene.name}: photon transfer curve"),
+                run_dir / "ptc.png")
+    table = Table(title="photon transfer curve", show_header=True)
+    for col in ("", "recovered", "configured", "difference"):
+        table.add_column(col)
+    r = result
+    table.add_row("gain (e-/DN)", f"{r.gain_e_per_dn:.4f} +- {r.gain_error_e_per_dn:.4f}",
+                  f"{det.gain_e_per_dn:g}",
+                  f"{100 * (result.gain_e_per_dn / det.gain_e_per_dn - 1):+.2f} %")
+    table.add_row("read noise (e-)", f"{r.read_noise_e:.3f} +- {r.read_noise_error_e:.3f}",
+                  f"{det.read_noise_e:g}",
+                  f"{100 * (result.read_noise_e / det.read_noise_e - 1):+.2f} %"
+                  if det.read_noise_e else "-")
+    out_console.print(table)
+    out_console.print(f"wrote {run_dir / 'ptc.png'}")
 
 
 def main() -> None:  # pragma: no cover - entry point

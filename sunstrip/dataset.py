@@ -1,17 +1,20 @@
-"""Dataset files at the edges of the pipeline: atomic writes, strip-stack OpenEXR I/O.
+"""Dataset files at the edges of the pipeline: atomic writes, whole-file OpenEXR reads.
 
-A *strip stack* is a set of named 2-D float32 channels of shape ``(n_rows, n_columns)``:
-one row per stage angle, one column per CCD pixel. It is stored as a single-part OpenEXR
-scanline image (``width = n_columns``, ``height = n_rows``, row 0 first) with FLOAT pixels,
-ZIP compression and free-form string header attributes (``sunstrip_config_hash``,
-``sunstrip_units``, ...).
+A *strip stack* is a set of named 2-D channels of shape ``(n_rows, n_columns)``: one row
+per stage angle, one column per CCD pixel, FLOAT (float32) or UINT (uint32, e.g. DN
+counts) pixels. It is stored as a single-part OpenEXR scanline image (``width =
+n_columns``, ``height = n_rows``, row 0 first) with free-form string header attributes
+(``sunstrip_config_hash``, ``sunstrip_units``, ...). The product writes these files with
+:mod:`sunstrip.exr_stream` (uncompressed, so they stream and memory-map);
+:func:`read_strips_exr` reads any such file whole through the OpenEXR library, compressed
+ones from other tools included.
 
 Notes on the OpenEXR 3.5 Python bindings, learned by experiment:
 
 * ``OpenEXR.File(header, channels)`` mutates ``header`` (adds ``dataWindow`` and
   ``displayWindow``), so a fresh dict is built per write.
 * The writer ignores array strides: a non C-contiguous view is written in memory order,
-  so arrays are made contiguous before writing.
+  so arrays must be made contiguous before writing.
 * Without ``separate_channels=True`` the reader merges channels named R, G, B (and A) into
   one "RGB" array.
 * A truncated or corrupt file does not raise from the constructor: it prints a warning on
@@ -19,8 +22,8 @@ Notes on the OpenEXR 3.5 Python bindings, learned by experiment:
   redirecting ``sys.stdout`` for the duration of the read) and turns it into a
   :class:`DatasetError`; the C library's own messages still go to file descriptor 2.
 * EXR has no checksums, and ZIP stores a chunk raw when it does not compress (e.g. noisy
-  data), so damage inside such a chunk reads back silently as wrong values.
-* Output is byte-identical for identical input: no time stamp is written.
+  data), so damage inside such a chunk (or anywhere in an uncompressed file) reads back
+  silently as wrong values.
 """
 
 from __future__ import annotations
@@ -30,7 +33,6 @@ import io
 import json
 import os
 import secrets
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -41,7 +43,6 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "read_strips_exr",
-    "write_strips_exr",
 ]
 
 EXR_MAGIC = bytes.fromhex("762f3101")
@@ -84,15 +85,6 @@ def _temp_path(path: str | os.PathLike[str], suffix: str) -> str:
     """Return a unique hidden temp path next to ``path``: ``.<name>.<token><suffix>``."""
     directory, name = os.path.split(os.path.abspath(path))
     return os.path.join(directory, f".{name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
-
-
-def _fsync_file(path: str) -> None:
-    """Flush the file at ``path`` to stable storage."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _remove_quietly(path: str) -> None:
@@ -159,80 +151,6 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
     atomic_write_bytes(path, text.encode("ascii"))
 
 
-def _validate_channels(channels: Mapping[str, np.ndarray]) -> None:
-    """Check that the strip channels are non-empty 2-D float32 arrays of one shape."""
-    if not channels:
-        raise ValueError("channels: at least one channel is required")
-    shapes = set()
-    for name, array in channels.items():
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"channel name {name!r}: must be a non-empty string")
-        if not isinstance(array, np.ndarray) or array.dtype != np.float32:
-            dtype = getattr(array, "dtype", type(array).__name__)
-            raise ValueError(f"channel {name!r}: expected a float32 ndarray, got {dtype}")
-        if array.ndim != 2 or 0 in array.shape:
-            raise ValueError(
-                f"channel {name!r}: expected a non-empty 2-D array, got shape {array.shape}"
-            )
-        shapes.add(array.shape)
-    if len(shapes) != 1:
-        raise ValueError(f"channels: all channels must have the same shape, got {sorted(shapes)}")
-
-
-def _validate_attributes(attributes: Mapping[str, str]) -> None:
-    """Check that header attributes are custom string-to-string pairs."""
-    for key, value in attributes.items():
-        if not isinstance(key, str) or not key:
-            raise ValueError(f"attribute name {key!r}: must be a non-empty string")
-        if key in _STANDARD_ATTRIBUTES:
-            raise ValueError(f"attribute {key!r}: reserved OpenEXR attribute name")
-        if not isinstance(value, str):
-            raise ValueError(f"attribute {key!r}: value must be str, got {type(value).__name__}")
-
-
-def write_strips_exr(
-    path: str | os.PathLike[str],
-    channels: Mapping[str, np.ndarray],
-    attributes: Mapping[str, str],
-) -> None:
-    """Write a strip stack to an OpenEXR file atomically.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Target ``.exr`` file. Its directory must exist.
-    channels : Mapping[str, numpy.ndarray]
-        Channel name -> float32 array of shape ``(n_rows, n_columns)``: one row per stage
-        angle, one column per CCD pixel. Values are stored bit-exactly (FLOAT pixels, NaN
-        and infinities included); units are whatever ``attributes`` declare, e.g.
-        irradiance in W m^-2 nm^-1.
-    attributes : Mapping[str, str]
-        Custom string header attributes, e.g. ``{"sunstrip_units": "W m^-2 nm^-1"}``.
-        Standard OpenEXR attribute names are reserved.
-
-    Raises
-    ------
-    ValueError
-        If a channel is not a non-empty 2-D float32 array, shapes differ, or an attribute
-        is not a custom ``str -> str`` pair. Nothing is written.
-    OSError, RuntimeError
-        If writing fails; the target is left untouched and no temp file remains.
-    """
-    _validate_channels(channels)
-    _validate_attributes(attributes)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    header.update(attributes)
-    pixels = {name: np.ascontiguousarray(array) for name, array in channels.items()}
-    tmp = _temp_path(path, ".tmp.exr")
-    try:
-        OpenEXR.File(header, pixels).write(tmp)
-        _fsync_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        _remove_quietly(tmp)
-        raise
-
-
 def _check_magic(path: str) -> None:
     """Raise DatasetError unless ``path`` is a readable file starting with the EXR magic."""
     try:
@@ -260,18 +178,22 @@ def _open_exr(path: str) -> OpenEXR.File:
     return exr
 
 
-def _float32_pixels(path: str, name: str, channel: OpenEXR.Channel) -> np.ndarray:
-    """Return a channel's pixels, raising DatasetError unless they are FLOAT."""
+def _strip_pixels(path: str, name: str, channel: OpenEXR.Channel) -> np.ndarray:
+    """Return a channel's pixels, raising DatasetError unless they are FLOAT or UINT."""
     pixels = channel.pixels
-    if not isinstance(pixels, np.ndarray) or pixels.dtype != np.float32 or pixels.ndim != 2:
-        raise DatasetError(f"{path}: channel {name!r} is not a 2-D FLOAT channel")
+    if (
+        not isinstance(pixels, np.ndarray)
+        or pixels.dtype not in (np.float32, np.uint32)
+        or pixels.ndim != 2
+    ):
+        raise DatasetError(f"{path}: channel {name!r} is not a 2-D FLOAT or UINT channel")
     return pixels
 
 
 def read_strips_exr(
     path: str | os.PathLike[str], channel: str | None = None
 ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Read a strip stack written by :func:`write_strips_exr`.
+    """Read a whole single-part strip stack through the OpenEXR library (any compression).
 
     Parameters
     ----------
@@ -283,8 +205,9 @@ def read_strips_exr(
     Returns
     -------
     channels : dict[str, numpy.ndarray]
-        Channel name -> float32 array of shape ``(height, width)`` = ``(n_rows, n_columns)``,
-        row 0 being the first row written. Names are in the file's (sorted) order.
+        Channel name -> array of shape ``(height, width)`` = ``(n_rows, n_columns)``, row 0
+        being the first row written: float32 for FLOAT channels, uint32 for UINT channels
+        (values as stored). Names are in the file's (sorted) order.
     attributes : dict[str, str]
         The custom string header attributes; standard OpenEXR attributes and non-string
         values are left out.
@@ -293,8 +216,9 @@ def read_strips_exr(
     ------
     DatasetError
         If the file is missing or unreadable, is not an OpenEXR file, is truncated or
-        corrupt, lacks ``channel``, or holds a non-FLOAT channel. The message is one line
-        naming the file and the reason.
+        corrupt, lacks ``channel``, or holds (among the channels returned) a channel that is
+        neither FLOAT nor UINT, e.g. HALF. The message is one line naming the file and the
+        reason.
     """
     name = os.fspath(path)
     _check_magic(name)
@@ -304,7 +228,7 @@ def read_strips_exr(
         if channel not in found:
             raise DatasetError(f"{name}: no channel {channel!r}")
         found = {channel: found[channel]}
-    pixels = {key: _float32_pixels(name, key, value) for key, value in found.items()}
+    pixels = {key: _strip_pixels(name, key, value) for key, value in found.items()}
     attributes = {
         key: value
         for key, value in exr.header().items()

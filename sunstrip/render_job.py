@@ -28,13 +28,8 @@ from render.variant import describe
 from scenes.load import config_hash, resolved_dict
 from scenes.schema import Scene
 from sunstrip import __version__
-from sunstrip.dataset import (
-    DatasetError,
-    atomic_write_bytes,
-    atomic_write_json,
-    read_strips_exr,
-    write_strips_exr,
-)
+from sunstrip.dataset import DatasetError, atomic_write_bytes, atomic_write_json
+from sunstrip.exr_stream import read_channel, write_exr
 
 FRAMES = "frames.exr"
 MANIFEST = "manifest.json"
@@ -47,7 +42,7 @@ def existing_hash(out: Path) -> str | None:
     """Config hash of a finished dataset in ``out`` (manifest and frames agree), else None."""
     try:
         manifest = json.loads((out / MANIFEST).read_text())
-        _, attrs = read_strips_exr(out / FRAMES)
+        _, attrs = read_channel(out / FRAMES, "irradiance")
     except (OSError, ValueError, DatasetError):
         return None
     h = manifest.get("config_hash")
@@ -98,10 +93,10 @@ def run_render(scene: Scene, out: Path, *, force: bool = False,
             progress(slices[b].stop - slices[b].start, len(angles))
 
     frames = np.concatenate([done[b] for b in range(len(slices))])
-    write_strips_exr(out / FRAMES, {"irradiance": frames},
+    write_exr(out / FRAMES, {"irradiance": frames},
                      {"sunstrip_config_hash": h, "sunstrip_units": UNITS_NOTE,
                       "sunstrip_scene": scene.name})
-    manifest = _manifest(scene, h, angles, time.perf_counter() - t0)
+    manifest = render_manifest(scene, h, angles, time.perf_counter() - t0)
     atomic_write_json(out / MANIFEST, manifest)
     shutil.rmtree(partial, ignore_errors=True)
     return manifest
@@ -117,7 +112,8 @@ def _load_batch(partial: Path, b: int, sl: slice, n_pixels: int) -> np.ndarray |
     return strips if ok else None
 
 
-def _manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float) -> dict:
+def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float) -> dict:
+    """The manifest of a render: resolved scene, truth angles, provenance, wall time (s)."""
     mitsuba = describe()
     return {
         "kind": "sunstrip.render",
@@ -141,15 +137,17 @@ def _manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float) -> dict:
 
 
 def load_dataset(out: Path) -> tuple[dict, np.ndarray]:
-    """The manifest and the irradiance frames (n, n_pixels) of a rendered run directory."""
+    """The manifest and the irradiance frames (n, n_pixels) of a rendered run directory.
+
+    The frames are a read-only memory map of ``frames.exr`` (uncompressed files).
+    """
     try:
         manifest = json.loads((out / MANIFEST).read_text())
     except FileNotFoundError:
         raise DatasetError(f"{out / MANIFEST}: missing (is {out} a render output?)") from None
     except (OSError, ValueError) as exc:
         raise DatasetError(f"{out / MANIFEST}: unreadable ({exc})") from None
-    channels, attrs = read_strips_exr(out / FRAMES, "irradiance")
-    frames = channels["irradiance"]
+    frames, attrs = read_channel(out / FRAMES, "irradiance")
     if attrs.get("sunstrip_config_hash") != manifest.get("config_hash"):
         raise DatasetError(f"{out / FRAMES}: config hash does not match {out / MANIFEST}")
     if frames.shape != (manifest.get("n_frames"), manifest.get("n_pixels")):

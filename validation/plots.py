@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["save_figure", "strips_figure"]
+__all__ = ["exposed_figure", "ptc_figure", "save_figure", "strips_figure"]
 
 _DEFAULT_PROFILE_COUNT = 5
 _PNG_DPI = 120
@@ -124,6 +124,57 @@ def strips_figure(
     ax_profiles.set_title("profiles")
     if rows:
         ax_profiles.legend(title="stage angle", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def exposed_figure(dn: np.ndarray, flags: np.ndarray, stage_angle_deg: np.ndarray, *,
+                   title: str = "") -> Figure:
+    """The exposed frames (first realization) as a strip stack, with flagged pixels marked.
+
+    Parameters
+    ----------
+    dn : (n_frames, n_pixels) ADC output in DN
+    flags : (n_frames, n_pixels) saturation / clipping bits (non-zero is marked red)
+    stage_angle_deg : (n_frames,) stage angles in deg
+    """
+    fig = strips_figure(np.asarray(dn, np.float64), stage_angle_deg, title=title, units="DN")
+    ax = fig.axes[0]
+    rows, cols = np.nonzero(np.asarray(flags))
+    if len(rows):
+        angles = np.asarray(stage_angle_deg, np.float64)[rows]
+        ax.plot(cols, angles, "s", color="red", markersize=1.5, label="flagged")
+        ax.legend(loc="upper left", fontsize="small")
+    return fig
+
+
+def ptc_figure(mean_dn: np.ndarray, var_dn2: np.ndarray, used: np.ndarray, *,
+               gain_e_per_dn: float, read_noise_e: float,
+               configured_gain_e_per_dn: float | None = None,
+               configured_read_noise_e: float | None = None, title: str = "") -> Figure:
+    """Photon transfer curve: temporal variance (DN^2) against mean signal (DN), log-log.
+
+    The fitted model V = S / g + (sigma_r / g)^2 + 1/12 is drawn through the levels used;
+    levels left out (clipped at full well or the ADC) are hollow.
+    """
+    mean_dn, var_dn2, used = (np.asarray(x) for x in (mean_dn, var_dn2, used))
+    fig = Figure(figsize=(7.0, 5.0), layout="constrained")
+    ax = fig.subplots()
+    x = np.clip(mean_dn, 1e-2, None)
+    ax.loglog(x[used], var_dn2[used], "o", label="flat-field pairs")
+    if (~used).any():
+        ax.loglog(x[~used], var_dn2[~used], "o", mfc="none", label="clipped (not fitted)")
+    s = np.geomspace(max(x[used].min(), 1e-2), x.max(), 200)
+    fit = s / gain_e_per_dn + (read_noise_e / gain_e_per_dn) ** 2 + 1 / 12
+    ax.loglog(s, fit, "-", label=f"fit: g = {gain_e_per_dn:.3f} e-/DN, "
+              f"read = {read_noise_e:.2f} e-")
+    if configured_gain_e_per_dn and configured_read_noise_e is not None:
+        ax.set_title(f"configured: g = {configured_gain_e_per_dn:g} e-/DN, "
+                     f"read = {configured_read_noise_e:g} e-", fontsize="small")
+    ax.set_xlabel("mean signal above bias [DN]")
+    ax.set_ylabel("temporal variance [DN$^2$]")
+    ax.legend(fontsize="small")
     if title:
         fig.suptitle(title)
     return fig

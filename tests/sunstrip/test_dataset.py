@@ -1,4 +1,4 @@
-"""Tests for sunstrip.dataset: atomic writes and strip-stack OpenEXR I/O."""
+"""Tests for sunstrip.dataset: atomic writes and whole-file strip-stack OpenEXR reads."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from sunstrip.dataset import (
     atomic_write_bytes,
     atomic_write_json,
     read_strips_exr,
-    write_strips_exr,
 )
+from sunstrip.exr_stream import write_exr
 
 ATTRIBUTES = {"sunstrip_config_hash": "0123abcd", "sunstrip_units": "W m^-2 nm^-1 µ°"}
 
@@ -34,6 +34,13 @@ def _strips(n_rows: int = 37, n_columns: int = 150, seed: int = 0) -> np.ndarray
     return strips
 
 
+def _dn(n_rows: int = 37, n_columns: int = 150, seed: int = 3) -> np.ndarray:
+    """Random uint32 counts including 0 and 2**32 - 1."""
+    dn = np.random.default_rng(seed).integers(0, 2**32, size=(n_rows, n_columns), dtype=np.uint32)
+    dn[0, :2] = [0, 2**32 - 1]
+    return dn
+
+
 def _channels() -> dict[str, np.ndarray]:
     return {"irradiance": _strips(seed=0), "dark": _strips(seed=1), "R": _strips(seed=2)}
 
@@ -42,6 +49,13 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(
         a.view(np.uint32), b.view(np.uint32)
     )
+
+
+def _write_zip(path: Path, channels: dict[str, np.ndarray], attributes: dict[str, str]) -> None:
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header.update(attributes)
+    pixels = {name: np.ascontiguousarray(array) for name, array in channels.items()}
+    OpenEXR.File(header, pixels).write(str(path))
 
 
 def _assert_one_line_error(excinfo: pytest.ExceptionInfo[DatasetError], path: Path, reason: str):
@@ -55,69 +69,49 @@ def _listing(directory: Path) -> list[str]:
     return sorted(p.name for p in directory.iterdir())
 
 
-# --- OpenEXR round trip -----------------------------------------------------------------
+# --- OpenEXR reads ----------------------------------------------------------------------
 
 
-def test_round_trip_is_bit_exact(tmp_path: Path) -> None:
+@pytest.mark.parametrize("writer", [write_exr, _write_zip], ids=["uncompressed", "zip"])
+def test_round_trip_is_bit_exact(tmp_path: Path, writer) -> None:
     channels = _channels()
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, channels, ATTRIBUTES)
-    read, _ = read_strips_exr(path)
-    assert sorted(read) == sorted(channels)
+    writer(path, channels, ATTRIBUTES)
+    read, attributes = read_strips_exr(path)
+    assert list(read) == sorted(channels)
     for name, array in channels.items():
         assert _same_bits(read[name], array), name
+    assert attributes == ATTRIBUTES
+
+
+@pytest.mark.parametrize("writer", [write_exr, _write_zip], ids=["uncompressed", "zip"])
+def test_uint_channels_are_read_as_uint32(tmp_path: Path, writer) -> None:
+    path = tmp_path / "exposed.exr"
+    dn, irradiance = _dn(), _strips()
+    writer(path, {"dn": dn, "irradiance": irradiance}, {})
+    read, _ = read_strips_exr(path)
+    assert read["dn"].dtype == np.uint32
+    assert np.array_equal(read["dn"], dn)
+    assert _same_bits(read["irradiance"], irradiance)
+    only, _ = read_strips_exr(path, channel="dn")
+    assert list(only) == ["dn"] and np.array_equal(only["dn"], dn)
 
 
 def test_attributes_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, _channels(), {**ATTRIBUTES, "empty": ""})
+    write_exr(path, _channels(), {**ATTRIBUTES, "empty": ""})
     _, attributes = read_strips_exr(path)
     assert attributes == {**ATTRIBUTES, "empty": ""}
-
-
-def test_layout_float_zip_scanline(tmp_path: Path) -> None:
-    path = tmp_path / "frames.exr"
-    write_strips_exr(path, {"irradiance": _strips(n_rows=5)}, {})
-    exr = OpenEXR.File(str(path), separate_channels=True)
-    header = exr.header()
-    assert header["compression"] == OpenEXR.ZIP_COMPRESSION
-    assert header["type"] == OpenEXR.scanlineimage
-    low, high = header["dataWindow"]
-    assert (high - low + 1).tolist() == [150, 5]  # (width, height) = (n_columns, n_rows)
-    assert exr.channels()["irradiance"].type() == OpenEXR.FLOAT
 
 
 def test_read_one_channel(tmp_path: Path) -> None:
     channels = _channels()
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, channels, ATTRIBUTES)
+    write_exr(path, channels, ATTRIBUTES)
     read, attributes = read_strips_exr(path, channel="dark")
     assert list(read) == ["dark"]
     assert _same_bits(read["dark"], channels["dark"])
     assert attributes == ATTRIBUTES
-
-
-def test_non_contiguous_input_keeps_row_order(tmp_path: Path) -> None:
-    base = np.arange(24, dtype=np.float32).reshape(4, 6)
-    view = base.T[::-1]  # (6, 4), neither C- nor F-contiguous
-    path = tmp_path / "frames.exr"
-    write_strips_exr(path, {"irradiance": view}, {})
-    read, _ = read_strips_exr(path)
-    assert _same_bits(read["irradiance"], np.ascontiguousarray(view))
-
-
-def test_rewrite_is_byte_identical(tmp_path: Path) -> None:
-    first, second = tmp_path / "a.exr", tmp_path / "b.exr"
-    write_strips_exr(first, _channels(), ATTRIBUTES)
-    write_strips_exr(second, _channels(), ATTRIBUTES)
-    assert first.read_bytes() == second.read_bytes()
-    write_strips_exr(first, _channels(), ATTRIBUTES)  # overwrite in place
-    assert first.read_bytes() == second.read_bytes()
-
-
-def test_write_leaves_no_temp_file(tmp_path: Path) -> None:
-    write_strips_exr(tmp_path / "frames.exr", _channels(), ATTRIBUTES)
-    assert _listing(tmp_path) == ["frames.exr"]
 
 
 # --- atomicity --------------------------------------------------------------------------
@@ -125,16 +119,6 @@ def test_write_leaves_no_temp_file(tmp_path: Path) -> None:
 
 def _failing_replace(src, dst):
     raise OSError("simulated rename failure")
-
-
-def test_exr_write_failure_leaves_target_untouched(tmp_path: Path, monkeypatch) -> None:
-    path = tmp_path / "frames.exr"
-    path.write_bytes(b"old content")
-    monkeypatch.setattr(os, "replace", _failing_replace)
-    with pytest.raises(OSError, match="simulated"):
-        write_strips_exr(path, _channels(), ATTRIBUTES)
-    assert path.read_bytes() == b"old content"
-    assert _listing(tmp_path) == ["frames.exr"]
 
 
 def test_atomic_write_bytes_failure_leaves_target_untouched(tmp_path: Path, monkeypatch) -> None:
@@ -209,10 +193,11 @@ def test_not_an_exr(tmp_path: Path, content: bytes) -> None:
     _assert_one_line_error(excinfo, path, "not an OpenEXR file")
 
 
+@pytest.mark.parametrize("writer", [write_exr, _write_zip], ids=["uncompressed", "zip"])
 @pytest.mark.parametrize("fraction", [0.02, 0.5, 0.99])
-def test_truncated_file(tmp_path: Path, fraction: float, capsys) -> None:
+def test_truncated_file(tmp_path: Path, writer, fraction: float, capsys) -> None:
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, _channels(), ATTRIBUTES)
+    writer(path, _channels(), ATTRIBUTES)
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * fraction)])
     with pytest.raises(DatasetError) as excinfo:
@@ -226,7 +211,7 @@ def test_corrupt_compressed_pixel_data(tmp_path: Path) -> None:
     # chunk (random data is stored raw), so use smooth, compressible strips here.
     smooth = np.tile(np.linspace(0.0, 1.0, 150, dtype=np.float32), (181, 1))
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, {"irradiance": smooth}, ATTRIBUTES)
+    _write_zip(path, {"irradiance": smooth}, ATTRIBUTES)
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
     data[middle : middle + 256] = b"\xff" * 256
@@ -238,7 +223,7 @@ def test_corrupt_compressed_pixel_data(tmp_path: Path) -> None:
 
 def test_missing_channel(tmp_path: Path) -> None:
     path = tmp_path / "frames.exr"
-    write_strips_exr(path, _channels(), ATTRIBUTES)
+    write_exr(path, _channels(), ATTRIBUTES)
     with pytest.raises(DatasetError) as excinfo:
         read_strips_exr(path, channel="irradiance_typo")
     _assert_one_line_error(excinfo, path, "no channel 'irradiance_typo'")
@@ -246,57 +231,24 @@ def test_missing_channel(tmp_path: Path) -> None:
 
 def test_half_channel_rejected(tmp_path: Path) -> None:
     path = tmp_path / "frames.exr"
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, {"irradiance": np.ones((3, 4), np.float16)}).write(str(path))
+    _write_zip(path, {"irradiance": np.ones((3, 4), np.float16)}, {})
     with pytest.raises(DatasetError) as excinfo:
         read_strips_exr(path)
-    _assert_one_line_error(excinfo, path, "not a 2-D FLOAT channel")
+    _assert_one_line_error(excinfo, path, "not a 2-D FLOAT or UINT channel")
+
+
+def test_half_channel_only_rejected_when_requested(tmp_path: Path) -> None:
+    path = tmp_path / "frames.exr"
+    irradiance = np.arange(12, dtype=np.float32).reshape(3, 4)
+    _write_zip(path, {"irradiance": irradiance, "preview": np.ones((3, 4), np.float16)}, {})
+    read, _ = read_strips_exr(path, channel="irradiance")
+    assert _same_bits(read["irradiance"], irradiance)
+    with pytest.raises(DatasetError) as excinfo:
+        read_strips_exr(path, channel="preview")
+    _assert_one_line_error(excinfo, path, "'preview' is not a 2-D FLOAT or UINT channel")
 
 
 def test_directory_is_not_readable(tmp_path: Path) -> None:
     with pytest.raises(DatasetError) as excinfo:
         read_strips_exr(tmp_path)
     _assert_one_line_error(excinfo, tmp_path, "cannot read")
-
-
-# --- bad inputs -------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    ("channels", "match"),
-    [
-        ({}, "at least one channel"),
-        ({"irradiance": np.zeros((3, 4))}, "'irradiance': expected a float32 ndarray, got float64"),
-        ({"irradiance": np.zeros((3, 4), ">f4")}, "expected a float32 ndarray"),
-        ({"irradiance": [[0.0, 1.0]]}, "expected a float32 ndarray, got list"),
-        ({"irradiance": np.zeros(4, np.float32)}, "'irradiance': expected a non-empty 2-D"),
-        ({"irradiance": np.zeros((2, 3, 4), np.float32)}, "non-empty 2-D"),
-        ({"irradiance": np.zeros((0, 4), np.float32)}, "non-empty 2-D"),
-        ({"": np.zeros((3, 4), np.float32)}, "non-empty string"),
-        (
-            {"a": np.zeros((3, 4), np.float32), "b": np.zeros((4, 3), np.float32)},
-            "same shape",
-        ),
-    ],
-)
-def test_bad_channels_raise(tmp_path: Path, channels, match: str) -> None:
-    path = tmp_path / "frames.exr"
-    with pytest.raises(ValueError, match=match) as excinfo:
-        write_strips_exr(path, channels, {})
-    assert "\n" not in str(excinfo.value)
-    assert _listing(tmp_path) == []
-
-
-@pytest.mark.parametrize(
-    ("attributes", "match"),
-    [
-        ({"sunstrip_n": 3}, "'sunstrip_n': value must be str, got int"),
-        ({"compression": "none"}, "reserved"),
-        ({"": "x"}, "non-empty string"),
-    ],
-)
-def test_bad_attributes_raise(tmp_path: Path, attributes, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
-        write_strips_exr(tmp_path / "frames.exr", {"a": np.zeros((3, 4), np.float32)}, attributes)
-    assert _listing(tmp_path) == []
-

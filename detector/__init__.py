@@ -1,0 +1,1 @@
+"""The CCD and its ADC: from rendered irradiance to frames in DN (pure numpy)."""

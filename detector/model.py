@@ -1,0 +1,183 @@
+"""Irradiance to DN: photo-electrons, fixed pattern, noise, full well, gain, bias, ADC.
+
+Pure numpy. Parameters come from :class:`scenes.schema.Detector`; randomness only from
+``numpy.random.Generator`` objects built from explicit seeds (see :mod:`detector.noise`).
+
+Signal chain for pixel i of a strip with pixel-averaged spectral irradiance E_i
+(W m^-2 nm^-1)::
+
+    mean electrons   m_i = k * PRNU_i * E_i + D_i
+    electrons        e_i = m_i + shot + read          (shot: variance m_i; read: sigma_r)
+    full well        e_i -> min(e_i, FW)              flag FULL_WELL
+    DN               n_i = round(bias + e_i / g)      clipped to [0, 2^bits - 1], flags ADC_*
+
+with k the photo-electrons per unit irradiance (:func:`electrons_per_irradiance`), D_i the
+dark signal and g the gain (e-/DN). The whole chain is computed in DN: with the map
+e -> bias + e / g being linear and increasing, clipping at FW in electrons is clipping at
+bias + FW / g in DN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scenes.schema import Ccd, Detector
+
+PLANCK_J_S = 6.62607015e-34
+LIGHT_M_S = 299792458.0
+
+#: Bits of the per-pixel flag.
+FULL_WELL = 1
+ADC_HIGH = 2
+ADC_LOW = 4
+
+
+def electrons_per_irradiance(detector: Detector, ccd: Ccd, wavelength_nm: float) -> float:
+    """Photo-electrons per exposure per unit pixel-averaged spectral irradiance.
+
+    Returns
+    -------
+    float
+        e- per (W m^-2 nm^-1).
+
+    Notes
+    -----
+    k = E-to-power (band width x pixel area) x exposure x 10^-OD x QE / (h c / lambda).
+    """
+    area_m2 = ccd.pitch_um * 1e-6 * ccd.pixel_height_um * 1e-6
+    photon_j = PLANCK_J_S * LIGHT_M_S / (wavelength_nm * 1e-9)
+    return (detector.band_width_nm * area_m2 * detector.exposure_time_ms * 1e-3
+            * 10.0 ** (-detector.attenuation_od) * detector.quantum_efficiency / photon_j)
+
+
+@dataclass(frozen=True)
+class FixedPattern:
+    """One sensor instance: its pixel response and dark signal (fixed over a sweep).
+
+    Attributes
+    ----------
+    prnu : (n_pixels,) relative response, unit mean in expectation
+    dark_e : (n_pixels,) dark electrons per exposure
+    """
+
+    prnu: np.ndarray
+    dark_e: np.ndarray
+
+
+def fixed_pattern(detector: Detector, n_pixels: int) -> FixedPattern:
+    """Draw the sensor's PRNU and dark-signal maps from ``detector.sensor_seed``.
+
+    Notes
+    -----
+    PRNU_i = 1 + s_p z_i and D_i = I_d t (1 + s_d z'_i), z, z' standard normal from
+    ``SeedSequence(sensor_seed, (3,))``, clipped at 0. The PRNU draws come first, so
+    changing the dark parameters leaves the PRNU map as it was.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(detector.sensor_seed, spawn_key=(3,)))
+    prnu = np.clip(1.0 + detector.prnu_sigma * rng.standard_normal(n_pixels), 0.0, None)
+    mean_dark = detector.dark_current_e_per_s * detector.exposure_time_ms * 1e-3
+    dark = mean_dark * np.clip(1.0 + detector.dark_nonuniformity_sigma
+                               * rng.standard_normal(n_pixels), 0.0, None)
+    return FixedPattern(prnu=prnu, dark_e=dark)
+
+
+@dataclass(frozen=True)
+class Conversion:
+    """Per-sweep constants of the chain, in DN (float32 arrays per pixel).
+
+    Attributes
+    ----------
+    response_dn : DN per unit irradiance, k PRNU_i / g
+    dark_dn : D_i / g
+    bias_dn, full_well_dn (bias + FW / g), max_dn (2^bits - 1), gain_e_per_dn
+    read_var_dn2 : (sigma_r / g)^2
+    paper_sigma : relative sigma of the paper's white noise, or None (physical model)
+    poisson : exact Poisson shot noise instead of its Gaussian approximation
+    """
+
+    response_dn: np.ndarray
+    dark_dn: np.ndarray
+    bias_dn: float
+    full_well_dn: float
+    max_dn: float
+    gain_e_per_dn: float
+    read_var_dn2: float
+    paper_sigma: float | None
+    poisson: bool
+
+
+def conversion(detector: Detector, ccd: Ccd, wavelength_nm: float,
+               pattern: FixedPattern | None = None) -> Conversion:
+    """The chain's constants for one sensor instance (default: the detector's own pattern)."""
+    pattern = pattern or fixed_pattern(detector, ccd.n_pixels)
+    g = detector.gain_e_per_dn
+    k = electrons_per_irradiance(detector, ccd, wavelength_nm)
+    paper = None
+    if detector.noise_model == "paper":
+        paper = detector.paper_delta / (3.0 if detector.paper_delta_reading == "three_sigma"
+                                        else 1.0)
+    return Conversion(
+        response_dn=(k * pattern.prnu / g).astype(np.float32),
+        dark_dn=(pattern.dark_e / g).astype(np.float32),
+        bias_dn=detector.bias_dn, full_well_dn=detector.bias_dn + detector.full_well_e / g,
+        max_dn=float(2**detector.adc_bits - 1), gain_e_per_dn=g,
+        read_var_dn2=(detector.read_noise_e / g) ** 2, paper_sigma=paper,
+        poisson=detector.shot_noise == "poisson" and paper is None)
+
+
+def signal_dn(irradiance: np.ndarray, conv: Conversion) -> np.ndarray:
+    """Noise-free signal above bias (DN), (..., n_pixels) float32: (k PRNU E + D) / g."""
+    return np.asarray(irradiance, np.float32) * conv.response_dn + conv.dark_dn
+
+
+def noise_sigma_dn(signal: np.ndarray, conv: Conversion) -> np.ndarray:
+    """Temporal noise sigma (DN) per pixel for the Gaussian draw, same shape as ``signal``.
+
+    Notes
+    -----
+    Physical: sigma^2 = S / g + (sigma_r / g)^2 (shot variance S g e- = S / g DN^2, with S
+    the signal in DN; in Poisson mode only the read term, the shot noise being drawn
+    exactly). Paper: sigma = delta_sigma x max_i S_i, the same in every pixel of a strip.
+    """
+    if conv.paper_sigma is not None:
+        peak = signal.max(axis=-1, keepdims=True)
+        return np.broadcast_to(conv.paper_sigma * peak, signal.shape).astype(np.float32)
+    shot = 0.0 if conv.poisson else signal / np.float32(conv.gain_e_per_dn)
+    return np.sqrt(shot + np.float32(conv.read_var_dn2)).astype(np.float32)
+
+
+def digitise(level_dn: np.ndarray, conv: Conversion, dn_out: np.ndarray,
+             flags_out: np.ndarray) -> None:
+    """Full well, quantisation and ADC clipping.
+
+    Parameters
+    ----------
+    level_dn : float32 array
+        bias + signal + noise + 1/2, in DN (the half LSB puts the ADC's decision levels
+        between the integers: DN = floor(level + 1/2)); overwritten.
+    conv : Conversion
+    dn_out : integer array, same shape
+        Receives the ADC output in [0, 2^bits - 1]; it never wraps.
+    flags_out : integer array, same shape
+        Receives FULL_WELL | ADC_HIGH | ADC_LOW bits.
+
+    Notes
+    -----
+    Most blocks never reach a limit; one max and one min over the block detect that, and
+    the output is then a plain truncating cast (floor, the level being >= 0).
+    """
+    well = np.float32(conv.full_well_dn + 0.5)
+    top = np.float32(conv.max_dn + 1.0)
+    if level_dn.max() < min(well, top) and level_dn.min() >= 0:
+        np.copyto(dn_out, level_dn, casting="unsafe")
+        flags_out[...] = 0
+        return
+    flags = (level_dn > well).astype(np.uint8) * np.uint8(FULL_WELL)
+    np.minimum(level_dn, well, out=level_dn)
+    flags |= (level_dn >= top).view(np.uint8) * np.uint8(ADC_HIGH)
+    flags |= (level_dn < 0).view(np.uint8) * np.uint8(ADC_LOW)
+    np.clip(level_dn, 0, np.float32(conv.max_dn + 0.5), out=level_dn)
+    np.copyto(dn_out, level_dn, casting="unsafe")
+    np.copyto(flags_out, flags, casting="unsafe")

@@ -1,0 +1,150 @@
+"""The detector model: fixed pattern, noise statistics, clipping, reproducibility, PTC."""
+
+import numpy as np
+import pytest
+
+from detector.model import (
+    ADC_HIGH,
+    ADC_LOW,
+    FULL_WELL,
+    conversion,
+    electrons_per_irradiance,
+    fixed_pattern,
+    noise_sigma_dn,
+    signal_dn,
+)
+from detector.noise import FRAME_BLOCK, expose_block
+from detector.ptc import flat_field_pairs, photon_transfer
+from scenes.load import load_scene, replace
+
+
+@pytest.fixture(scope="module")
+def preset():
+    return load_scene()
+
+
+def _flat(scene, electrons):
+    """Irradiance giving ``electrons`` mean photo-electrons per pixel (PRNU off)."""
+    k = electrons_per_irradiance(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    return np.full((1, scene.ccd.n_pixels), electrons / k, np.float32)
+
+
+def test_prnu_map_has_unit_mean_and_the_asked_sigma(preset):
+    det = replace(preset, {"detector.prnu_sigma": 0.1})
+    prnu = fixed_pattern(det.detector, 20000).prnu
+    n = prnu.size
+    assert abs(prnu.mean() - 1.0) < 3 * 0.1 / np.sqrt(n)
+    assert prnu.std(ddof=1) == pytest.approx(0.1, abs=3 * 0.1 / np.sqrt(2 * n))
+    again = fixed_pattern(det.detector, 20000).prnu
+    assert np.array_equal(prnu, again)  # one sensor instance per seed
+    other = fixed_pattern(replace(det, {"detector.sensor_seed": 7}).detector, 20000).prnu
+    assert abs(np.corrcoef(prnu, other)[0, 1]) < 0.05
+
+
+def test_the_preset_reproduces_the_papers_delta(preset):
+    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0})
+    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    # the preset's render peak, ~19.8 W m^-2 nm^-1 (the closed form on the axis)
+    signal = signal_dn(np.array([[19.8]], np.float32), conv)
+    delta = noise_sigma_dn(signal, conv) / signal
+    assert delta[0, 0] == pytest.approx(0.01, rel=0.05)
+
+
+@pytest.mark.parametrize("electrons", [200.0, 3000.0, 15000.0])
+def test_mean_and_variance_match_shot_read_and_quantisation(preset, electrons):
+    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0})
+    det = scene.detector
+    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
+    dn, flags = expose_block(_flat(scene, electrons), conv, noise_seed=5, block=0,
+                             realizations=400)
+    x = dn.astype(float).ravel()
+    n = x.size
+    g = det.gain_e_per_dn
+    mean = det.bias_dn + electrons / g
+    var = (electrons + det.read_noise_e**2) / g**2 + 1 / 12
+    assert not flags.any()
+    assert abs(x.mean() - mean) < 4 * np.sqrt(var / n)
+    assert x.var(ddof=1) == pytest.approx(var, abs=4 * var * np.sqrt(2 / n))
+
+
+def test_poisson_mode_has_the_same_moments(preset):
+    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0,
+                             "detector.shot_noise": "poisson"})
+    det = scene.detector
+    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
+    dn, _ = expose_block(_flat(scene, 500.0), conv, noise_seed=1, block=0, realizations=400)
+    x = dn.astype(float).ravel()
+    var = (500.0 + det.read_noise_e**2) / det.gain_e_per_dn**2 + 1 / 12
+    assert abs(x.mean() - det.bias_dn - 100.0) < 4 * np.sqrt(var / x.size)
+    assert x.var(ddof=1) == pytest.approx(var, abs=4 * var * np.sqrt(2 / x.size))
+
+
+def test_paper_noise_is_white_with_sigma_delta_of_the_peak(preset):
+    for reading, factor in (("sigma", 1.0), ("three_sigma", 1 / 3)):
+        scene = replace(preset, {"detector.noise_model": "paper",
+                                 "detector.paper_delta_reading": reading})
+        conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+        profile = np.linspace(0, 19.8, scene.ccd.n_pixels, dtype=np.float32)[None]
+        dn, _ = expose_block(profile, conv, noise_seed=2, block=0, realizations=2000)
+        peak = signal_dn(profile, conv).max()
+        sigma = dn.astype(float)[0].std(axis=0, ddof=1)
+        expected = 0.01 * factor * peak
+        assert np.median(sigma) == pytest.approx(np.hypot(expected, np.sqrt(1 / 12)), rel=0.05)
+        assert sigma[5] == pytest.approx(sigma[-5], rel=0.15)  # the same in dark and bright
+
+
+def test_full_well_and_adc_clip_and_flag_without_wrapping(preset):
+    scene = replace(preset, {"detector.prnu_sigma": 0.0})
+    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    dn, flags = expose_block(_flat(scene, 1e6), conv, noise_seed=0, block=0, realizations=3)
+    assert (flags & FULL_WELL).all()
+    assert dn.max() <= 2**12 - 1 and dn.min() > 4000  # stuck at full well, no wrap to 0
+
+    # an ADC that saturates before the well (gain 1 e-/DN, 12 bits)
+    small = replace(scene, {"detector.gain_e_per_dn": 1.0})
+    conv = conversion(small.detector, small.ccd, small.sun.wavelength_nm)
+    dn, flags = expose_block(_flat(small, 15000.0), conv, noise_seed=0, block=0, realizations=3)
+    assert (dn == 4095).all() and (flags & ADC_HIGH).all() and not (flags & FULL_WELL).any()
+
+    # a level below zero DN (no bias, strong read noise) clips at 0 and is flagged
+    low = replace(scene, {"detector.bias_dn": 0.0, "detector.read_noise_e": 50.0})
+    conv = conversion(low.detector, low.ccd, low.sun.wavelength_nm)
+    dn, flags = expose_block(_flat(low, 0.0), conv, noise_seed=0, block=0, realizations=20)
+    assert dn.min() == 0 and ((flags & ADC_LOW) > 0).sum() > 0
+    assert (dn[(flags & ADC_LOW) > 0] == 0).all()
+
+
+def test_same_seed_is_bit_identical_and_realizations_are_independent(preset):
+    conv = conversion(preset.detector, preset.ccd, preset.sun.wavelength_nm)
+    irr = np.tile(np.linspace(0, 20, preset.ccd.n_pixels, dtype=np.float32), (10, 1))
+    a, fa = expose_block(irr, conv, noise_seed=11, block=3, realizations=4)
+    b, fb = expose_block(irr, conv, noise_seed=11, block=3, realizations=4)
+    assert np.array_equal(a, b) and np.array_equal(fa, fb)
+    mean = signal_dn(irr, conv) + preset.detector.bias_dn
+    resid = a.astype(float) - mean[:, None]
+    r01 = np.corrcoef(resid[:, 0].ravel(), resid[:, 1].ravel())[0, 1]
+    f01 = np.corrcoef(resid[0].ravel(), resid[1].ravel())[0, 1]
+    assert abs(r01) < 4 / np.sqrt(resid[:, 0].size) and abs(f01) < 4 / np.sqrt(resid[0].size)
+    assert not np.array_equal(a[:, 0], a[:, 1])
+    other, _ = expose_block(irr, conv, noise_seed=12, block=3, realizations=1)
+    assert not np.array_equal(other[:, 0], a[:, 0])
+
+
+def test_a_frame_does_not_depend_on_the_block_length(preset):
+    conv = conversion(preset.detector, preset.ccd, preset.sun.wavelength_nm)
+    irr = np.tile(np.linspace(0, 20, preset.ccd.n_pixels, dtype=np.float32), (FRAME_BLOCK, 1))
+    full, _ = expose_block(irr, conv, noise_seed=1, block=0, realizations=2)
+    part, _ = expose_block(irr[:7], conv, noise_seed=1, block=0, realizations=2)
+    assert np.array_equal(full[:7], part)
+
+
+def test_photon_transfer_recovers_gain_and_read_noise(preset):
+    for updates in ({}, {"detector.gain_e_per_dn": 2.0, "detector.read_noise_e": 25.0}):
+        scene = replace(preset, updates)
+        det = scene.detector
+        conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
+        dn, flags = flat_field_pairs(det, scene.ccd, scene.sun.wavelength_nm, conv, pairs=64)
+        ptc = photon_transfer(dn, flags, det.bias_dn)
+        assert ptc.gain_e_per_dn == pytest.approx(det.gain_e_per_dn, rel=0.03)
+        assert ptc.read_noise_e == pytest.approx(det.read_noise_e, rel=0.03)
+        assert (~ptc.used).any()  # the top levels clip and are left out

@@ -1,0 +1,114 @@
+"""`sunstrip expose` and `inspect --ptc`: files, reproducibility, one-line errors."""
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from detector.noise import FRAME_BLOCK
+from sunstrip.cli import app
+from sunstrip.expose_job import load_exposed
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp") / "run"
+    args = ["render", "feng1987", "--out", str(out), "--spp", "4",
+            "--angles-deg", f"-1.2:1.2:{FRAME_BLOCK + 45}"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def _expose(out, *args):
+    return runner.invoke(app, ["expose", str(out), *args])
+
+
+def test_expose_writes_dn_frames_and_updates_the_manifest(rendered):
+    result = _expose(rendered, "--realizations", "3", "--seed", "9")
+    assert result.exit_code == 0, result.output
+    manifest, dn, flags = load_exposed(rendered)
+    n = FRAME_BLOCK + 45
+    assert dn.shape == (n, 3, 150) and flags.shape == (n, 3, 150)
+    info = manifest["exposure"]
+    assert info["realizations"] == 3 and info["noise_seed"] == 9
+    assert info["detector"]["prnu_sigma"] == 0.1 and info["detector"]["sensor_seed"] == 1987
+    assert dn.max() <= 4095 and dn.min() >= 0
+    # the band is where the irradiance is: DN well above bias there
+    frames_mid = np.asarray(dn[n // 2, 0])
+    assert frames_mid.max() > 2000 and np.median(frames_mid) < 100
+
+
+def test_expose_is_reproducible_and_worker_independent(rendered):
+    assert _expose(rendered, "--seed", "4", "--realizations", "2").exit_code == 0
+    first = (rendered / "exposed.exr").read_bytes()
+    assert _expose(rendered, "--seed", "4", "--realizations", "2",
+                   "--workers", "1").exit_code == 0
+    assert (rendered / "exposed.exr").read_bytes() == first
+    assert _expose(rendered, "--seed", "5", "--realizations", "2").exit_code == 0
+    assert (rendered / "exposed.exr").read_bytes() != first
+
+
+def test_detector_file_replaces_the_scenes_detector(rendered, tmp_path):
+    det = tmp_path / "det.toml"
+    det.write_text("[detector]\ngain_e_per_dn = 2.5\n")
+    result = _expose(rendered, "--detector", str(det))
+    assert result.exit_code == 0, result.output
+    manifest, _, _ = load_exposed(rendered)
+    assert manifest["exposure"]["detector"]["gain_e_per_dn"] == 2.5
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    ("[detector]\ngain_e_per_dn = -1.0\n", "detector.gain_e_per_dn"),
+    ("[detector]\nadc_bits = 40\n", "detector.adc_bits"),
+    ("[lens]\nfocal_length_mm = 1.0\n", "no [detector] table"),
+    ("[detector\n", "unreadable"),
+])
+def test_bad_detector_is_one_line_and_leaves_the_dataset(rendered, tmp_path, content, needle):
+    assert _expose(rendered).exit_code == 0
+    before = {p.name: p.read_bytes() for p in rendered.iterdir() if p.is_file()}
+    det = tmp_path / "bad.toml"
+    det.write_text(content)
+    result = _expose(rendered, "--detector", str(det))
+    assert result.exit_code == 2
+    text = result.output.strip()
+    assert needle in text and len(text.splitlines()) == 1 and "Traceback" not in text
+    assert {p.name: p.read_bytes() for p in rendered.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated", "not_exr"])
+def test_bad_frames_file_is_one_line(rendered, tmp_path, damage):
+    import shutil
+
+    run = tmp_path / damage
+    shutil.copytree(rendered, run)
+    frames = run / "frames.exr"
+    if damage == "missing":
+        frames.unlink()
+    elif damage == "truncated":
+        frames.write_bytes(frames.read_bytes()[: frames.stat().st_size // 2])
+    else:
+        frames.write_bytes(b"P6\n1 1\n255\n\0\0\0")
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    result = _expose(run)
+    assert result.exit_code == 2
+    text = result.output.strip()
+    assert "frames.exr" in text and len(text.splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+def test_bad_options(rendered):
+    for args, needle in ((["--realizations", "0"], "--realizations"),
+                         (["--seed", "-3"], "--seed")):
+        result = _expose(rendered, *args)
+        assert result.exit_code == 2 and needle in result.output
+
+
+def test_inspect_shows_exposure_and_draws_the_ptc(rendered):
+    assert _expose(rendered, "--realizations", "2").exit_code == 0
+    result = runner.invoke(app, ["inspect", str(rendered), "--ptc"])
+    assert result.exit_code == 0, result.output
+    assert "realizations" in result.output and "photon transfer" in result.output
+    for name in ("strips.png", "exposed.png", "ptc.png"):
+        assert (rendered / name).read_bytes()[:4] == b"\x89PNG"
