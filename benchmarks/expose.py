@@ -16,6 +16,7 @@ Usage: python benchmarks/expose.py [--quick]
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import resource
 import shutil
 import sys
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from detector.model import conversion
+from detector.noise import FRAME_BLOCK, expose_block
 from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from sunstrip.dataset import atomic_write_json
@@ -70,6 +72,24 @@ def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _compute_task(args) -> int:
+    strips, conv, block, k = args
+    expose_block(strips, conv, noise_seed=3, block=block, realizations=k)
+    return strips.shape[0] * k
+
+
+def compute_only_strips_per_s(strips: np.ndarray, scene, n_blocks: int, k: int) -> float:
+    """The detector alone (no files): blocks of FRAME_BLOCK frames over 2 processes."""
+    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    block = strips[np.arange(FRAME_BLOCK) % len(strips)]
+    tasks = [(block, conv, b, k) for b in range(n_blocks)]
+    with mp.get_context("fork").Pool(2) as pool:
+        pool.map(_compute_task, tasks[:2])  # warm up
+        t0 = time.perf_counter()
+        done = sum(pool.map(_compute_task, tasks))
+    return done / (time.perf_counter() - t0)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
@@ -91,6 +111,10 @@ def main(argv=None) -> int:
             rows.append((f"streaming, {n_frames} x {k}", n_frames * k / wall, wall,
                          _peak_rss_gib(), size_gib))
             shutil.rmtree(out)
+        n_blocks = 8 if args.quick else 200
+        rate = compute_only_strips_per_s(strips, scene, n_blocks, 10)
+        rows.append((f"detector only, {n_blocks * FRAME_BLOCK} x 10", rate,
+                     n_blocks * FRAME_BLOCK * 10 / rate, float("nan"), float("nan")))
         n_base = 2_000 if args.quick else 20_000
         rate = baseline_strips_per_s(strips, scene, n_base)
         rows.append((f"baseline loop, {n_base} x 1", rate, n_base / rate, float("nan"),
@@ -101,9 +125,11 @@ def main(argv=None) -> int:
     print(f"{'contender':<28}{'strips/s':>14}{'wall s':>10}{'peak RSS GiB':>14}{'file GiB':>10}")
     for name, rate, wall, rss, size in rows:
         print(f"{name:<28}{rate:>14.4g}{wall:>10.2f}{rss:>14.3f}{size:>10.3f}")
-    print(f"speed-up of streaming over the baseline loop: {rows[-2][1] / rows[-1][1]:.1f}x")
+    print(f"speed-up of streaming over the baseline loop: {rows[1][1] / rows[-1][1]:.1f}x")
     print("peak RSS is the maximum over this process and its worker processes; the render "
-          "of the seed strips is included in it")
+          "of the seed strips is included in it.\nstreaming = read frames.exr, expose, write "
+          "exposed.exr (dn + flags, 1208 B per strip) and fsync it; detector only = the same "
+          "arithmetic and random draws on 2 processes, no files")
     return 0
 
 
