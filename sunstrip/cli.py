@@ -271,6 +271,84 @@ def _inspect_ptc(run_dir: Path, manifest: dict) -> None:
     out_console.print(f"wrote {run_dir / 'ptc.png'}")
 
 
+def _spec(estimator: str, threshold_fraction: float | None, threshold: float | None):
+    from centroid.registry import EstimatorSpec
+
+    try:
+        return EstimatorSpec(name=estimator, threshold=threshold,
+                             threshold_fraction=0.1 if threshold_fraction is None
+                             else threshold_fraction)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
+
+
+ESTIMATOR_HELP = ("centroid, edge, edge_midpoint, windowed, parabola, gaussian, template, "
+                  "phase")
+
+
+@app.command()
+@_guarded
+def calibrate(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory (its sweep calibrates)")],
+    out: Annotated[Path, typer.Option("--out", help="calibration JSON to write")],
+    estimator: Annotated[str, typer.Option(help=ESTIMATOR_HELP)] = "centroid",
+    threshold_fraction: Annotated[float | None, typer.Option(
+        help="threshold as a fraction of each strip's peak (default 0.1)")] = None,
+    threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
+    kind: Annotated[str, typer.Option(help="piecewise_linear or spline")] = "piecewise_linear",
+    segment_arcmin: Annotated[float, typer.Option(help="segment length (arcmin)")] = 5.0,
+):
+    """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
+    from sunstrip.dataset import atomic_write_json
+    from sunstrip.reduce_job import run_calibrate
+
+    if kind not in ("piecewise_linear", "spline"):
+        raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
+    if not segment_arcmin > 0:
+        raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0")
+    spec = _spec(estimator, threshold_fraction, threshold)
+    cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin)
+    atomic_write_json(out, cal)
+    meta = cal["meta"]
+    console.print(f"wrote {out}: {kind}, {len(cal['knots_px']) - 1} segments of "
+                  f"{segment_arcmin:g}', {meta['n_points']} angles ({meta['source']}), "
+                  f"fit residual {meta['rms_residual_arcsec']:.3f}\" rms, "
+                  f"{meta['max_residual_arcsec']:.3f}\" max")
+
+
+@app.command()
+@_guarded
+def reduce(
+    run_dir: Annotated[Path, typer.Argument(help="a run directory")],
+    out: Annotated[Path, typer.Option("--out", help="CSV of angles to write")],
+    cal: Annotated[Path | None, typer.Option(help="calibration JSON (default: lens model)")]
+    = None,
+    estimator: Annotated[str | None, typer.Option(
+        help=f"{ESTIMATOR_HELP} (default: the calibration's, else centroid)")] = None,
+    threshold_fraction: Annotated[float | None, typer.Option(
+        help="threshold as a fraction of each strip's peak (default 0.1)")] = None,
+    threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
+):
+    """Reduce every strip of RUN_DIR to an angle: OUT.csv (truth, measured, error, flag)."""
+    from centroid.registry import EstimatorSpec
+    from sunstrip.reduce_job import load_calibration, run_reduce
+
+    calibration = load_calibration(cal) if cal else None
+    if calibration is not None and estimator is None and threshold_fraction is None \
+            and threshold is None:
+        spec = EstimatorSpec(**calibration.meta["estimator"])
+    else:
+        spec = _spec(estimator or "centroid", threshold_fraction, threshold)
+        if calibration is not None and calibration.meta.get("estimator") != spec.to_dict():
+            raise UsageError(f"--estimator: {spec.name} with these settings differs from the "
+                             f"calibration's {calibration.meta.get('estimator')}")
+    stats = run_reduce(run_dir, spec, calibration, out)
+    console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}), "
+                  f"{stats['valid']} valid; error {stats['rms_error_arcsec']:.3f}\" rms, "
+                  f"{stats['max_abs_error_arcsec']:.3f}\" max, 3 sigma "
+                  f"{stats['three_sigma_arcsec']:.3f}\"")
+
+
 def main() -> None:  # pragma: no cover - entry point
     app()
 

@@ -1,0 +1,141 @@
+"""Calibration: measured position (pixels) to Sun angle (rad), from a calibration sweep.
+
+The paper's correction is piecewise linear with one segment every 5 arcmin; a smooth
+alternative is a least-squares cubic spline. Both are fitted to (position, truth angle)
+pairs and applied to positions; both serialise to plain dicts (JSON) without pickle.
+The package does no file I/O: the CLI writes the dicts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ARCMIN = np.pi / (180 * 60)
+FORMAT = "sunstrip.calibration/1"
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A position-to-angle map.
+
+    Attributes
+    ----------
+    kind : "piecewise_linear" or "spline"
+    knots_px : increasing positions (pixels) of the segment ends / spline knots
+    values : piecewise linear: the angle (rad) at each knot; spline: B-spline
+        coefficients (rad)
+    degree : 1 (piecewise linear) or 3 (spline)
+    meta : free information (estimator, segment size, fit residuals ...)
+    """
+
+    kind: str
+    knots_px: np.ndarray
+    values: np.ndarray
+    degree: int
+    meta: dict = field(default_factory=dict)
+
+    def __call__(self, position_px) -> np.ndarray:
+        """Angles (rad) for positions (pixels); NaN in, NaN out; linear beyond the ends."""
+        x = np.asarray(position_px, dtype=np.float64)
+        if self.kind == "piecewise_linear":
+            k, v = self.knots_px, self.values
+            out = np.interp(x, k, v)
+            lo, hi = x < k[0], x > k[-1]
+            out = np.where(lo, v[0] + (x - k[0]) * (v[1] - v[0]) / (k[1] - k[0]), out)
+            out = np.where(hi, v[-1] + (x - k[-1]) * (v[-1] - v[-2]) / (k[-1] - k[-2]), out)
+            return np.where(np.isnan(x), np.nan, out)
+        from scipy.interpolate import BSpline
+
+        spline = BSpline(self._full_knots(), self.values, self.degree, extrapolate=True)
+        return np.where(np.isnan(x), np.nan, spline(np.nan_to_num(x)))
+
+    def _full_knots(self) -> np.ndarray:
+        k = self.knots_px
+        return np.concatenate([[k[0]] * self.degree, k, [k[-1]] * self.degree])
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict (``format`` tags the layout)."""
+        return {"format": FORMAT, "kind": self.kind, "degree": self.degree,
+                "knots_px": self.knots_px.tolist(), "values_rad": self.values.tolist(),
+                "meta": self.meta}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Calibration:
+        """Inverse of :meth:`to_dict`; ValueError (naming the key) on a malformed dict."""
+        if data.get("format") != FORMAT:
+            raise ValueError(f"format: expected {FORMAT!r}, got {data.get('format')!r}")
+        kind = data.get("kind")
+        if kind not in ("piecewise_linear", "spline"):
+            raise ValueError(f"kind: {kind!r} is not piecewise_linear or spline")
+        try:
+            knots = np.asarray(data["knots_px"], dtype=np.float64)
+            values = np.asarray(data["values_rad"], dtype=np.float64)
+            degree = int(data["degree"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"knots_px/values_rad/degree: {exc}") from None
+        if knots.ndim != 1 or len(knots) < 2 or np.any(np.diff(knots) <= 0):
+            raise ValueError("knots_px: need >= 2 strictly increasing positions")
+        expected = len(knots) if kind == "piecewise_linear" else len(knots) + degree - 1
+        if values.shape != (expected,) or not np.all(np.isfinite(values)):
+            raise ValueError(f"values_rad: expected {expected} finite values")
+        return cls(kind, knots, values, degree, dict(data.get("meta", {})))
+
+
+def _design(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
+    """B-spline design matrix (len(x), n_basis) on clamped knots (x clipped to them)."""
+    from scipy.interpolate import BSpline
+
+    full = np.concatenate([[knots[0]] * degree, knots, [knots[-1]] * degree])
+    return BSpline.design_matrix(np.clip(x, knots[0], knots[-1]), full, degree).toarray()
+
+
+def fit_calibration(position_px, angle_rad, *, segment_rad: float = 5 * ARCMIN,
+                    kind: str = "piecewise_linear", knots_px=None,
+                    meta: dict | None = None) -> Calibration:
+    """Fit a position-to-angle calibration to a calibration sweep.
+
+    Parameters
+    ----------
+    position_px, angle_rad : arrays
+        Measured positions and the stage's truth angles; NaN positions are ignored.
+    segment_rad : float
+        Segment length (rad) of the piecewise-linear map (the paper: 5 arcmin); the knots
+        are spaced so that consecutive knots are ``segment_rad`` apart in angle, from the
+        sweep's overall scale (angle per pixel).
+    kind : "piecewise_linear" (degree 1) or "spline" (least-squares cubic, same knots)
+    knots_px : array, optional
+        Explicit knots (pixels), overriding ``segment_rad``.
+
+    Notes
+    -----
+    Least squares over the B-spline basis of the given degree: for degree 1 the basis
+    functions are the hat functions, so the fit is the continuous piecewise-linear
+    function closest to the data; it reproduces a piecewise-linear truth with the same
+    knots exactly.
+    """
+    x = np.asarray(position_px, dtype=np.float64)
+    y = np.asarray(angle_rad, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if len(x) < 4:
+        raise ValueError(f"calibration needs >= 4 valid positions, got {len(x)}")
+    degree = {"piecewise_linear": 1, "spline": 3}.get(kind)
+    if degree is None:
+        raise ValueError(f"kind {kind!r}: piecewise_linear or spline")
+    if knots_px is None:
+        scale = abs(np.polyfit(x, y, 1)[0])                 # rad per pixel
+        step = segment_rad / scale
+        n_seg = max(1, int(np.ceil((x.max() - x.min()) / step - 1e-9)))
+        knots = np.linspace(x.min(), x.min() + n_seg * step, n_seg + 1)
+    else:
+        knots = np.asarray(knots_px, dtype=np.float64)
+    a = _design(x, knots, degree)
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    resid = y - a @ coef
+    info = {"n_points": len(x), "segment_arcmin": segment_rad / ARCMIN,
+            "rms_residual_arcsec": float(np.sqrt(np.mean(resid**2)) / ARCMIN * 60),
+            "max_residual_arcsec": float(np.abs(resid).max() / ARCMIN * 60)} | (meta or {})
+    # degree 1: the hat-function coefficients are the angles at the knots
+    return Calibration(kind, knots, coef, degree, info)

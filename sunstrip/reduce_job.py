@@ -1,0 +1,126 @@
+"""The ``calibrate`` and ``reduce`` jobs: strips of a run directory to positions to angles.
+
+The strips are the exposed DN frames (``exposed.exr``, all realizations, with their
+saturation flags) when the directory has them, else the noise-free irradiance frames.
+Estimators that need a noise-free reference (template, phase) build it from
+``frames.exr``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from centroid.angles import position_to_angle
+from centroid.calibration import ARCMIN, Calibration, fit_calibration
+from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
+from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
+from sunstrip.dataset import DatasetError, atomic_write_bytes
+from sunstrip.expose_job import EXPOSED, load_exposed
+from sunstrip.render_job import load_dataset
+
+ARCSEC = ARCMIN / 60
+
+
+def reference_from_frames(frames: np.ndarray) -> Reference:
+    """Template and reference strip from noise-free frames (their own zero-threshold centroid).
+
+    Frames whose image touches an end of the array are left out.
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    est = threshold_centroid(frames, threshold=0.0)
+    ok = est.flag == 0
+    if ok.sum() < 2:
+        raise DatasetError("frames.exr: fewer than 2 untruncated frames to build a reference")
+    centre = est.position_px[ok]
+    mid = int(np.argmin(np.abs(centre - (frames.shape[1] - 1) / 2)))
+    return Reference(template_from_strips(frames[ok], centre), frames[ok][mid], float(centre[mid]))
+
+
+def measure(out: Path, spec: EstimatorSpec):
+    """Positions (n_frames, K) and flags of every strip, the truth angles (rad), the source."""
+    manifest, frames = load_dataset(out)
+    reference = reference_from_frames(frames) if spec.name in NEEDS_REFERENCE else None
+    if (out / EXPOSED).exists() and "exposure" in manifest:
+        _, dn, flags = load_exposed(out)
+        strips, saturated, source = np.asarray(dn, np.float32), np.asarray(flags), "exposed"
+    else:
+        strips, saturated, source = np.asarray(frames)[:, None, :], None, "irradiance"
+    est = estimate(spec, strips, saturated=saturated, reference=reference)
+    truth = np.deg2rad(np.asarray(manifest["stage_angle_deg"], dtype=np.float64))
+    return manifest, est.position_px, est.flag, truth, source
+
+
+def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_linear",
+                  segment_arcmin: float = 5.0) -> dict:
+    """Fit a calibration to the run's sweep (the mean position over realizations per angle).
+
+    Frames flagged (no Sun, truncated, saturated) are left out.
+    """
+    manifest, pos, flag, truth, source = measure(out, spec)
+    valid = flag == 0
+    counts = valid.sum(axis=1)
+    mean = np.where(counts > 0, np.where(valid, pos, 0.0).sum(axis=1) / np.maximum(counts, 1),
+                    np.nan)
+    cal = fit_calibration(mean, truth, segment_rad=segment_arcmin * ARCMIN, kind=kind,
+                          meta={"estimator": spec.to_dict(), "source": source,
+                                "run": str(out), "config_hash": manifest["config_hash"],
+                                "n_frames_used": int(np.isfinite(mean).sum())})
+    return cal.to_dict()
+
+
+def load_calibration(path: Path) -> Calibration:
+    """A calibration JSON file, or DatasetError with one line."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing") from None
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: not a calibration JSON file ({exc})") from None
+    try:
+        return Calibration.from_dict(data)
+    except (ValueError, AttributeError) as exc:
+        raise DatasetError(f"{path}: {exc}") from None
+
+
+COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
+           "error_arcsec", "position_px", "flag")
+
+
+def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path: Path) -> dict:
+    """Angles of every strip to ``csv_path``; returns summary statistics (arcsec)."""
+    manifest, pos, flag, truth, source = measure(out, spec)
+    scene = manifest["scene"]
+    if cal is None:
+        angle = position_to_angle(pos, pitch_um=scene["ccd"]["pitch_um"],
+                                  focal_length_mm=scene["lens"]["focal_length_mm"],
+                                  n_pixels=scene["ccd"]["n_pixels"])
+    else:
+        angle = cal(pos)
+    n, k = pos.shape
+    err = (angle - truth[:, None]) / ARCSEC
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    deg = np.asarray(manifest["stage_angle_deg"], dtype=np.float64)
+    for f in range(n):
+        for r in range(k):
+            p = pos[f, r]
+            w.writerow([f, r, repr(float(deg[f])), f"{truth[f] / ARCSEC:.6f}",
+                        "" if np.isnan(angle[f, r]) else f"{angle[f, r] / ARCSEC:.6f}",
+                        "" if np.isnan(err[f, r]) else f"{err[f, r]:.6f}",
+                        "" if np.isnan(p) else f"{p:.6f}", int(flag[f, r])])
+    atomic_write_bytes(csv_path, buf.getvalue().encode())
+    ok = (flag == 0) & np.isfinite(err)
+    e = err[ok]
+    return {"source": source, "strips": int(n * k), "valid": int(ok.sum()),
+            "no_sun": int(((flag & NO_SUN) > 0).sum()),
+            "truncated": int(((flag & TRUNCATED) > 0).sum()),
+            "mean_error_arcsec": float(e.mean()) if e.size else float("nan"),
+            "rms_error_arcsec": float(np.sqrt(np.mean(e**2))) if e.size else float("nan"),
+            "max_abs_error_arcsec": float(np.abs(e).max()) if e.size else float("nan"),
+            "three_sigma_arcsec": float(3 * e.std()) if e.size > 1 else float("nan")}

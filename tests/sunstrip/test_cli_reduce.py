@@ -1,0 +1,88 @@
+"""`sunstrip calibrate` and `reduce`: a calibration JSON, a CSV of angles, one-line errors."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from sunstrip.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("red") / "run"
+    ok = runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "8",
+                             "--angles-deg", "-1.0:1.0:241"])
+    assert ok.exit_code == 0, ok.output
+    return out
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_noise_free_calibration_makes_the_error_small(run, tmp_path):
+    cal = tmp_path / "cal.json"
+    result = runner.invoke(app, ["calibrate", str(run), "--out", str(cal)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(cal.read_text())
+    assert data["kind"] == "piecewise_linear" and data["meta"]["source"] == "irradiance"
+    assert data["meta"]["estimator"]["name"] == "centroid"
+
+    out = tmp_path / "angles.csv"
+    result = runner.invoke(app, ["reduce", str(run), "--cal", str(cal), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = _rows(out)
+    assert len(rows) == 241 and list(rows[0]) == ["frame", "realization", "stage_angle_deg",
+                                                  "truth_arcsec", "measured_arcsec",
+                                                  "error_arcsec", "position_px", "flag"]
+    err = np.array([float(r["error_arcsec"]) for r in rows if r["flag"] == "0"])
+    # noise-free: what remains is the one-pixel S-curve of the 10 % threshold (~0.02-0.04 px),
+    # which 5-arcmin segments cannot follow, plus the render noise of 8 spp
+    assert len(err) > 200 and np.abs(err).max() < 3.0
+    truth = np.array([float(r["truth_arcsec"]) for r in rows])
+    assert truth[0] == pytest.approx(-3600.0)
+    table = np.genfromtxt(out, delimiter=",", names=True)
+    assert table["error_arcsec"].shape == (241,)
+
+    lens = tmp_path / "lens.csv"
+    assert runner.invoke(app, ["reduce", str(run), "--out", str(lens)]).exit_code == 0
+    raw = np.array([float(r["error_arcsec"]) for r in _rows(lens) if r["flag"] == "0"])
+    assert np.abs(raw).max() > np.abs(err).max()      # calibration helps
+
+
+def test_exposed_data_and_other_estimators(run, tmp_path):
+    assert runner.invoke(app, ["expose", str(run), "--realizations", "2"]).exit_code == 0
+    for name in ("windowed", "template", "edge_midpoint"):
+        cal = tmp_path / f"{name}.json"
+        result = runner.invoke(app, ["calibrate", str(run), "--out", str(cal),
+                                     "--estimator", name, "--kind", "spline"])
+        assert result.exit_code == 0, result.output
+        out = tmp_path / f"{name}.csv"
+        result = runner.invoke(app, ["reduce", str(run), "--cal", str(cal), "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        rows = _rows(out)
+        assert len(rows) == 2 * 241 and {r["realization"] for r in rows} == {"0", "1"}
+        err = np.array([float(r["error_arcsec"]) for r in rows if r["flag"] == "0"])
+        assert np.sqrt(np.mean(err**2)) < (40.0 if name == "edge_midpoint" else 10.0)
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["calibrate", "{run}", "--out", "{tmp}/c.json", "--estimator", "magic"], "--estimator"),
+    (["calibrate", "{run}", "--out", "{tmp}/c.json", "--kind", "cubic"], "--kind"),
+    (["calibrate", "{run}", "--out", "{tmp}/c.json", "--threshold-fraction", "2"],
+     "threshold_fraction"),
+    (["reduce", "{run}", "--out", "{tmp}/a.csv", "--cal", "{tmp}/none.json"], "none.json"),
+    (["reduce", "{run}", "--out", "{tmp}/a.csv", "--cal", "{tmp}/bad.json"], "bad.json"),
+    (["reduce", "{tmp}/nothing", "--out", "{tmp}/a.csv"], "manifest.json"),
+])
+def test_bad_input_is_one_line(run, tmp_path, args, needle):
+    (tmp_path / "bad.json").write_text('{"format": "x"}')
+    result = runner.invoke(app, [a.format(run=run, tmp=tmp_path) for a in args])
+    assert result.exit_code == 2
+    assert needle in result.output and len(result.output.strip().splitlines()) == 1
