@@ -2,7 +2,7 @@
 # Both install what they need first (libllvm19 via apt, then .venv via pip).
 VENV ?= .venv
 BIN := $(VENV)/bin
-OUT ?= out/feng1987
+OUT ?= out/reproduce
 
 .PHONY: setup demo test bench lint clean
 
@@ -13,8 +13,7 @@ $(VENV)/.installed: pyproject.toml tools/setup.sh
 	touch $@
 
 demo: setup
-	$(BIN)/sunstrip render feng1987 --out $(OUT)
-	$(BIN)/sunstrip inspect $(OUT)
+	$(BIN)/sunstrip reproduce feng1987 --out $(OUT)
 
 test: setup
 	$(BIN)/ruff check .
@@ -22,6 +21,9 @@ test: setup
 
 bench: setup
 	$(BIN)/python benchmarks/render_sweep.py
+	$(BIN)/python benchmarks/expose.py
+	$(BIN)/python benchmarks/centroid.py
+	$(BIN)/python benchmarks/reproduce.py
 
 lint: setup
 	$(BIN)/ruff check .

@@ -72,3 +72,23 @@ def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, b
             level += level0
         digitise(level, conv, dn[:, r], flags[:, r])
     return dn, flags
+
+
+def expose_frames(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int,
+                  realizations: int, first_frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Expose a whole in-memory sweep, block by block (frames numbered from ``first_frame``,
+    a multiple of :data:`FRAME_BLOCK`); same result as the streaming ``expose`` command.
+
+    Returns dn (n, realizations, n_pixels) uint32 and flags (n, realizations, n_pixels) uint8.
+    """
+    if first_frame % FRAME_BLOCK:
+        raise ValueError(f"first_frame {first_frame} is not a multiple of {FRAME_BLOCK}")
+    n, n_pix = irradiance.shape
+    dn = np.empty((n, realizations, n_pix), np.uint32)
+    flags = np.empty((n, realizations, n_pix), np.uint8)
+    for lo in range(0, n, FRAME_BLOCK):
+        hi = min(lo + FRAME_BLOCK, n)
+        expose_block(np.asarray(irradiance[lo:hi], np.float32), conv, noise_seed=noise_seed,
+                     block=(first_frame + lo) // FRAME_BLOCK, realizations=realizations,
+                     out=(dn[lo:hi], flags[lo:hi]))
+    return dn, flags

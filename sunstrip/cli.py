@@ -349,6 +349,37 @@ def reduce(
                   f"{stats['three_sigma_arcsec']:.3f}\"")
 
 
+@app.command()
+@_guarded
+def reproduce(
+    preset: Annotated[str, typer.Argument(help="scene preset or TOML file")] = "feng1987",
+    out: Annotated[Path, typer.Option("--out", help="report directory")] = Path(
+        "out/reproduce"),
+    quick: Annotated[bool, typer.Option(help="fewer samples (the tests' run, <= 90 s)")]
+    = False,
+):
+    """The paper's experiment and the validation cases: OUT/report.md, .html, summary.json."""
+    from scenes.load import load_scene
+    from sunstrip.reproduce_job import run_reproduce
+
+    load_scene(preset)  # a bad preset fails here, before the progress bar
+    with _progress() as bar:
+        task = bar.add_task("reproduce", total=13)
+
+        def step(message: str) -> None:
+            bar.update(task, description=message)
+            bar.advance(task)
+
+        summary = run_reproduce(preset, out, quick=quick, step=step)
+        bar.update(task, completed=13, description="reproduce: done")
+    passed = sum(row["pass"] for row in summary["table"])
+    console.print(f"wrote {out / 'report.md'}, report.html, summary.json: "
+                  f"{passed} of {len(summary['table'])} rows pass; calibrated max error "
+                  f"{summary['calibrated_max_error_arcsec']:.2f}\", 3 sigma "
+                  f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision "
+                  f"{summary['subdivision']:.1f}")
+
+
 def main() -> None:  # pragma: no cover - entry point
     app()
 
