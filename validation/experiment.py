@@ -49,6 +49,12 @@ class Experiment:
         e = self.calibrated_arcsec if calibrated else self.uncalibrated_arcsec
         return float(np.abs(e[self._valid(whole_field)]).max())
 
+    def max_error_within(self, limit_deg: float) -> float:
+        """Largest calibrated error at |angle| <= ``limit_deg`` (arcsec)."""
+        inside = (np.abs(self.test_angle_deg) <= limit_deg)[:, None] \
+            & np.isfinite(self.calibrated_arcsec)
+        return float(np.abs(self.calibrated_arcsec[inside]).max())
+
     def three_sigma(self, whole_field: bool = True) -> float:
         """3 x the standard deviation of all calibrated errors (systematic and random)."""
         return float(3 * self.calibrated_arcsec[self._valid(whole_field)].std())

@@ -40,11 +40,16 @@ def narrative(r, m: dict) -> list:
     s_pp = m["s_curve_pp_arcsec"]
     out.append(Paragraph(
         f"After calibration the largest error over the field is "
-        f"{_f(m['calibrated_max_error_arcsec'])}\" (paper: < 2\"), the untruncated field "
-        f"alone {_f(m['calibrated_max_error_untruncated_arcsec'])}\". What remains is the "
-        f"random error plus the one-pixel S-curve of the 10 % threshold "
-        f"({_f(s_pp)}\" peak to peak), which segments of 5' (5.2 px) cannot follow; the "
-        f"subdivision is {_f(m['subdivision'])} points per pixel (paper: 30)."))
+        f"{_f(m['calibrated_max_error_arcsec'])}\" (paper: < 2\"), over the untruncated "
+        f"field {_f(m['calibrated_max_error_untruncated_arcsec'])}\", inside |angle| <= "
+        f"{m['central_field_deg']} deg {_f(m['calibrated_max_error_central_arcsec'])}\". "
+        f"Three things stop the preset at 2\": the kink where the image starts to leave "
+        f"the array (a 5' segment straddling it cannot follow it), the random error of the "
+        f"1-sigma reading of delta, and the fixed pattern of a 10 % PRNU; what remains "
+        f"besides is the one-pixel S-curve of the 10 % threshold ({_f(s_pp)}\" peak to "
+        f"peak), which 5' segments (5.2 px) cannot follow either. The detector variants in "
+        f"the experiment's section separate these. Subdivision (pixel / random 3 sigma): "
+        f"{_f(m['subdivision'])} points per pixel (paper: 30)."))
     out += _random(r, m, px)
     out += _method(r, px)
     out += _experiment(r, m)
@@ -114,14 +119,20 @@ def _experiment(r, m) -> list:
                       f"realizations at each angle, all errors "
                       f"{_f(m['calibrated_3sigma_total_arcsec'])}\"). The image is whole from "
                       f"{_f(lo)} to {_f(hi)} deg; beyond, it is truncated by the array's end "
-                      "and the calibration follows the truncated centroid."),
+                      "and the calibration follows the truncated centroid. Where truncation "
+                      "begins the centroid's slope changes abruptly, and a 5' segment that "
+                      "straddles that kink cannot follow it: the largest errors sit there, "
+                      "not in the truncated zone itself. Inside |angle| <= "
+                      f"{m['central_field_deg']} deg the largest error is "
+                      f"{_f(m['calibrated_max_error_central_arcsec'])}\"."),
             Paragraph("The same experiment with other detectors shows what limits the "
                       "accuracy (errors in arcsec, whole field / untruncated field):"),
             Table(("detector", "max error", "3 sigma random", "3 sigma all",
-                   "max, untruncated", "3 sigma all, untruncated"),
+                   "max, untruncated", f"max, |angle| <= {m['central_field_deg']} deg"),
                   tuple((label, _f(v.max_error()), _f(3 * v.random_sigma(True)),
                          _f(v.three_sigma()), _f(v.max_error(whole_field=False)),
-                         _f(v.three_sigma(whole_field=False))) for label, v in r.variants)),
+                         _f(v.max_error_within(m["central_field_deg"])))
+                        for label, v in r.variants)),
             Image("fig4_output_5arcmin.png", "output against angle over 5' (Fig. 4)"),
             Image("fig5_output_60arcsec.png", "output against angle over 60\" (Fig. 5)"),
             Image("error_vs_angle.png", "error against angle before and after calibration")]

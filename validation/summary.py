@@ -27,6 +27,8 @@ from validation.report import Heading, Table, to_html, to_markdown
 ARCSEC = ARCMIN / 60
 EDGE_SPEC = EstimatorSpec(name="edge")
 PRESET_THRESHOLD = 0.1
+#: Half-width (deg) of the central field, clear of the kink where truncation begins.
+CENTRAL_DEG = 0.8
 
 #: The paper's numbers (paper-notes.md), and only those.
 PAPER = {"pixel_angle_arcsec": 58.0, "fov_deg": 2.4, "pixels_covered": 30,
@@ -121,6 +123,8 @@ def build_summary(r: Results) -> dict:
         "uncalibrated_max_error_arcsec": exp.max_error(calibrated=False),
         "calibrated_max_error_arcsec": exp.max_error(),
         "calibrated_max_error_untruncated_arcsec": exp.max_error(whole_field=False),
+        "calibrated_max_error_central_arcsec": exp.max_error_within(CENTRAL_DEG),
+        "central_field_deg": CENTRAL_DEG,
         "calibrated_3sigma_arcsec": three,
         "calibrated_3sigma_untruncated_arcsec": 3 * exp.random_sigma(whole_field=False),
         "calibrated_3sigma_total_arcsec": exp.three_sigma(),
@@ -179,6 +183,9 @@ def _table(m: dict, px: float) -> list[dict]:
         _row("max error after calibration, untruncated image (arcsec)",
              p["calibrated_max_arcsec"], m["calibrated_max_error_untruncated_arcsec"], None,
              "< 2", m["calibrated_max_error_untruncated_arcsec"] < 2.0),
+        _row(f"max error after calibration, |angle| <= {CENTRAL_DEG} deg (arcsec)",
+             p["calibrated_max_arcsec"], m["calibrated_max_error_central_arcsec"], None, "< 2",
+             m["calibrated_max_error_central_arcsec"] < 2.0),
         _row("subdivision (pixel / 3 sigma)", p["subdivision"], m["subdivision"],
              px / (3 * m["physical_predicted_sigma_arcsec"]), ">= 29",
              m["subdivision"] >= 29),
