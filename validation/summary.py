@@ -183,7 +183,7 @@ def _table(m: dict, px: float) -> list[dict]:
         _row("max error after calibration, untruncated image (arcsec)",
              p["calibrated_max_arcsec"], m["calibrated_max_error_untruncated_arcsec"], None,
              "< 2", m["calibrated_max_error_untruncated_arcsec"] < 2.0),
-        _row(f"max error after calibration, |angle| <= {CENTRAL_DEG} deg (arcsec)",
+        _row(f"max error after calibration, within +-{CENTRAL_DEG} deg (arcsec)",
              p["calibrated_max_arcsec"], m["calibrated_max_error_central_arcsec"], None, "< 2",
              m["calibrated_max_error_central_arcsec"] < 2.0),
         _row("subdivision (pixel / 3 sigma)", p["subdivision"], m["subdivision"],

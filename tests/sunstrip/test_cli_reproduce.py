@@ -1,6 +1,7 @@
 """`sunstrip reproduce --quick`: the report, its figures, summary.json, and the render cache."""
 
 import json
+from html import escape as html_escape
 
 import pytest
 from typer.testing import CliRunner
@@ -47,7 +48,7 @@ def test_report_in_markdown_and_html_with_the_same_table(report):
     html = (report / "report.html").read_text()
     s = json.loads((report / "summary.json").read_text())
     for row in s["table"]:
-        assert row["quantity"] in md and row["quantity"] in html
+        assert row["quantity"] in md and html_escape(row["quantity"]) in html
     for name in FIGURES:
         assert (report / name).read_bytes()[:4] == b"\x89PNG"
         assert name in md and name in html
