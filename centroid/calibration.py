@@ -139,3 +139,70 @@ def fit_calibration(position_px, angle_rad, *, segment_rad: float = 5 * ARCMIN,
             "max_residual_arcsec": float(np.abs(resid).max() / ARCMIN * 60)} | (meta or {})
     # degree 1: the hat-function coefficients are the angles at the knots
     return Calibration(kind, knots, coef, degree, info)
+
+
+@dataclass(frozen=True)
+class Calibration2D:
+    """A two-axis map: both channels' positions (pixels) to one angle (rad).
+
+    Piecewise bilinear on a tensor grid of knots (the two-dimensional form of the paper's
+    piecewise-linear table): angle = sum_jk c_jk h_j(x) h_k(y), h the hat functions.
+    """
+
+    knots_x_px: np.ndarray
+    knots_y_px: np.ndarray
+    values: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __call__(self, x_px, y_px) -> np.ndarray:
+        x = np.asarray(x_px, dtype=np.float64)
+        y = np.asarray(y_px, dtype=np.float64)
+        bad = np.isnan(x) | np.isnan(y)
+        hx = _design(np.nan_to_num(x).ravel(), self.knots_x_px, 1)
+        hy = _design(np.nan_to_num(y).ravel(), self.knots_y_px, 1)
+        out = np.einsum("nj,jk,nk->n", hx, self.values, hy).reshape(x.shape)
+        return np.where(bad, np.nan, out)
+
+    def to_dict(self) -> dict:
+        return {"format": FORMAT, "kind": "bilinear_2d", "knots_x_px": self.knots_x_px.tolist(),
+                "knots_y_px": self.knots_y_px.tolist(), "values_rad": self.values.tolist(),
+                "meta": self.meta}
+
+
+def _knots(x: np.ndarray, y: np.ndarray, segment_rad: float) -> np.ndarray:
+    scale = abs(np.polyfit(x, y, 1)[0])
+    step = segment_rad / scale
+    n_seg = max(1, int(np.ceil((x.max() - x.min()) / step - 1e-9)))
+    return np.linspace(x.min(), x.min() + n_seg * step, n_seg + 1)
+
+
+def fit_calibration_2d(x_px, y_px, angle_rad, *, along: str = "x",
+                       segment_rad: float = 5 * ARCMIN, cross_segment_rad: float = 20 * ARCMIN,
+                       meta: dict | None = None) -> Calibration2D:
+    """Least-squares piecewise-bilinear calibration of one angle over both positions.
+
+    Parameters
+    ----------
+    x_px, y_px : both channels' measured positions for each calibration point
+    angle_rad : the truth angle this map returns (the x channel's for ``along="x"``)
+    along : the channel that measures the angle: its knots are ``segment_rad`` apart;
+        the other channel's (which only carries the coupling) ``cross_segment_rad``
+    """
+    x = np.asarray(x_px, dtype=np.float64)
+    y = np.asarray(y_px, dtype=np.float64)
+    a = np.asarray(angle_rad, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(a)
+    x, y, a = x[ok], y[ok], a[ok]
+    own, other = (x, y) if along == "x" else (y, x)
+    k_own = _knots(own, a, segment_rad)
+    spread = np.ptp(other) or 1.0
+    n_other = max(1, int(np.ceil(spread * abs(np.polyfit(own, a, 1)[0]) / cross_segment_rad)))
+    k_other = np.linspace(other.min(), other.min() + spread, n_other + 1)
+    kx, ky = (k_own, k_other) if along == "x" else (k_other, k_own)
+    hx, hy = _design(x, kx, 1), _design(y, ky, 1)
+    design = (hx[:, :, None] * hy[:, None, :]).reshape(len(x), -1)
+    coef, *_ = np.linalg.lstsq(design, a, rcond=None)
+    resid = a - design @ coef
+    info = {"n_points": len(x), "along": along,
+            "rms_residual_arcsec": float(np.sqrt(np.mean(resid**2)) / ARCMIN * 60)} | (meta or {})
+    return Calibration2D(kx, ky, coef.reshape(len(kx), len(ky)), info)

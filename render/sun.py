@@ -48,18 +48,50 @@ def disc_model(scene: Scene) -> DiscModel:
         scene.sun.spectral_irradiance_w_m2_nm, r, coeffs))
 
 
-def sun_frames(stage_angle_rad: np.ndarray) -> np.ndarray:
-    """Disc centre c and tangent basis (e1, e2) in the head frame, shape (n, 9), float64.
+def sun_direction(stage_angle_rad, cross_angle_rad=0.0) -> np.ndarray:
+    """The Sun's unit vector in the sensor head's frame, shape (n, 3), float64.
 
     Notes
     -----
-    The stage turns the head by +theta about +y, so the Sun sits at -theta:
-    c = (-sin theta, 0, cos theta), e1 = (cos theta, 0, sin theta), e2 = (0, 1, 0).
-    Light travels along -t and lands at x = +f tan(theta) for an ideal lens.
+    Stage convention: the two stage angles are the Sun's projected angles in the head
+    frame, c = (-tan a, -tan b, 1) / sqrt(1 + tan^2 a + tan^2 b): the stage turns the head
+    by +a about its +y axis (the x channel's image moves to higher pixels,
+    x = +f tan a) and by +b about its -x axis (the y channel's image moves to higher
+    pixels). With b = 0 this is the single-axis c = (-sin a, 0, cos a). The convention
+    is symmetric, so swapping a and b swaps the channels.
     """
-    th = np.asarray(stage_angle_rad, dtype=float)
-    s, c, z, o = np.sin(th), np.cos(th), np.zeros_like(th), np.ones_like(th)
-    return np.stack([-s, z, c, c, z, s, z, o, z], axis=1)
+    ta = np.tan(np.asarray(stage_angle_rad, dtype=float))
+    tb = np.broadcast_to(np.tan(np.asarray(cross_angle_rad, dtype=float)), ta.shape)
+    c = np.stack([-ta, -tb, np.ones_like(ta)], axis=-1)
+    return c / np.linalg.norm(c, axis=-1, keepdims=True)
+
+
+#: Channels of a two-axis head: the x channel measures along the head's x axis; the y
+#: channel is the same optics turned by +90 deg about z, its measuring axis the head's y.
+CHANNELS = ("x", "y")
+
+
+def sun_frames(stage_angle_rad, cross_angle_rad=0.0, channel: str = "x") -> np.ndarray:
+    """Disc centre c and tangent basis (e1, e2) in a channel's frame, shape (n, 9), float64.
+
+    Notes
+    -----
+    The y channel's frame is the head's turned by +90 deg about z:
+    (x, y, z)_channel = (y, -x, z)_head. In the channel's frame e1 is the measuring axis
+    projected onto the plane normal to c, e1 = normalize(x - c_x c), and e2 = c x e1.
+    Light travels along -t and lands at x = +f tan(projected angle) for an ideal lens.
+    """
+    c = sun_direction(stage_angle_rad, cross_angle_rad)
+    if channel == "y":
+        c = np.stack([c[:, 1], -c[:, 0], c[:, 2]], axis=-1)
+    elif channel != "x":
+        raise ValueError(f"channel {channel!r}: one of {CHANNELS}")
+    e1 = np.zeros_like(c)
+    e1[:, 0] = 1.0
+    e1 -= c[:, :1] * c
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e2 = np.cross(c, e1)
+    return np.concatenate([c, e1, e2], axis=1)
 
 
 def limb_radiance(model: DiscModel, mu2):

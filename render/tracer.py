@@ -98,15 +98,19 @@ class StripTracer:
         self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
                                               self.setup.seed).ravel())
 
-    def render(self, stage_angle_rad: np.ndarray, frame_index: np.ndarray) -> np.ndarray:
+    def render(self, stage_angle_rad: np.ndarray, frame_index: np.ndarray,
+               cross_angle_rad=0.0, channel: str = "x") -> np.ndarray:
         """Irradiance strips (n, n_pixels) float32 in W m^-2 nm^-1 for one batch.
 
         ``frame_index`` (the frames' positions in their sweep) picks each frame's random
         shift, so a frame's strip does not depend on which batch it is rendered in.
+        ``cross_angle_rad`` is the second stage angle (two-axis heads) and ``channel``
+        ("x" or "y") the channel rendered (:func:`render.sun.sun_frames`).
         """
         s = self.setup
         n = len(stage_angle_rad)
-        gidx, weight = self._trace(sun_frames(stage_angle_rad), frame_shifts(frame_index, s.seed))
+        frames = sun_frames(stage_angle_rad, cross_angle_rad, channel)
+        gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed))
         # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin
         gidx = np.minimum(gidx, n * s.n_pixels)
         sums = np.bincount(gidx, weights=weight, minlength=n * s.n_pixels + 1)

@@ -73,6 +73,8 @@ class Ccd(_Frozen):
     n_pixels: int = Field(ge=8, le=100_000)
     pitch_um: float = Field(gt=0, le=1000)
     pixel_height_um: float = Field(gt=0, le=10_000, description="pixel size along the band (y)")
+    channels: Literal["x", "xy"] = Field("x", description="x: one axis; xy: two orthogonal "
+                                         "channels, identical lens + CCD each")
     focus: Literal["best", "paraxial"] = "best"
     defocus_um: float = Field(0.0, ge=-5000, le=5000, description="added to the focus distance; "
                               "positive moves the CCD away from the lens")
@@ -117,10 +119,26 @@ class Sweep(_Frozen):
     start_deg: float = Field(ge=-89, le=89)
     stop_deg: float = Field(ge=-89, le=89)
     count: int = Field(ge=1, le=10_000_000)
+    cross_start_deg: float = Field(0.0, ge=-89, le=89, description="second stage axis")
+    cross_stop_deg: float = Field(0.0, ge=-89, le=89)
+    cross_count: int = Field(1, ge=1, le=100_000)
 
     def angles_rad(self) -> np.ndarray:
-        """The stage angles (rad), float64."""
-        return np.deg2rad(np.linspace(self.start_deg, self.stop_deg, self.count))
+        """The first axis's stage angles (rad), float64, one per frame (all cross angles)."""
+        return self.grid_rad()[0]
+
+    def grid_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stage, cross) angles (rad) per frame: the cross angle outer, the stage inner.
+
+        A single-axis sweep has ``cross_count = 1`` at 0 deg.
+        """
+        a = np.deg2rad(np.linspace(self.start_deg, self.stop_deg, self.count))
+        b = np.deg2rad(np.linspace(self.cross_start_deg, self.cross_stop_deg, self.cross_count))
+        return np.tile(a, len(b)), np.repeat(b, len(a))
+
+    @property
+    def n_frames(self) -> int:
+        return self.count * self.cross_count
 
 
 class Render(_Frozen):

@@ -112,7 +112,7 @@ def render(
         console.print(f"{out}: already rendered with this configuration; nothing to do")
         return
     with _progress() as bar:
-        task = bar.add_task(f"render {scene.name}", total=scene.sweep.count)
+        task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
         manifest = run_render(scene, out, force=force,
                               on_start=lambda done, total: bar.update(task, completed=done),
                               progress=lambda n, total: bar.advance(task, n))
@@ -378,6 +378,48 @@ def reproduce(
                   f"{summary['calibrated_max_error_arcsec']:.2f}\", 3 sigma "
                   f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision "
                   f"{summary['subdivision']:.1f}")
+
+
+@app.command()
+@_guarded
+def coupling(run_dir: Annotated[Path, typer.Argument(help="a two-axis render (channels xy)")]):
+    """Cross-axis coupling of a two-axis render, before and after a 2-D calibration."""
+    import numpy as np
+
+    from sunstrip.dataset import DatasetError, atomic_write_json
+    from sunstrip.exr_stream import read_channel
+    from sunstrip.render_job import FRAMES, load_dataset
+    from validation.plots import coupling_figure, save_figure
+    from validation.two_axis import coupling_study
+
+    manifest, frames_x = load_dataset(run_dir)
+    scene = manifest["scene"]
+    if scene["ccd"].get("channels") != "xy":
+        raise DatasetError(f"{run_dir}: not a two-axis render (ccd.channels = \"xy\")")
+    frames_y, _ = read_channel(run_dir / FRAMES, "irradiance_y")
+    sweep = scene["sweep"]
+    result = coupling_study(
+        np.stack([np.asarray(frames_x), np.asarray(frames_y)], axis=1),
+        np.deg2rad(np.asarray(manifest["stage_angle_deg"])),
+        np.deg2rad(np.asarray(manifest["cross_angle_deg"])), count=sweep["count"],
+        cross_count=sweep["cross_count"], pixel_angle_arcsec=scene["pixel_angle_arcsec"])
+    names = ("shift_x", "shift_y", "error_1d_x", "error_1d_y", "error_2d_x", "error_2d_y")
+    central = 0.9  # deg: the image stays whole on the array
+    worst = {f"{n}_max_arcsec": result.worst(n) for n in names} | {
+        f"{n}_max_within_{central}deg_arcsec": result.worst(n, central) for n in names}
+    atomic_write_json(run_dir / "coupling.json", worst)
+    save_figure(coupling_figure(result, title=f"{scene['name']}: cross-axis coupling"),
+                run_dir / "coupling.png")
+    table = Table(title="cross-axis coupling (worst over the grid, arcsec)")
+    for col in ("", "x", "y", f"x, within {central} deg", f"y, within {central} deg"):
+        table.add_column(col)
+    for label, n in (("reading moves with the other angle", "shift"),
+                     ("error after 1-D calibration", "error_1d"),
+                     ("error after 2-D calibration", "error_2d")):
+        table.add_row(label, *(f"{worst[f'{n}_{ax}_max{w}_arcsec']:.3f}"
+                               for w in ("", f"_within_{central}deg") for ax in ("x", "y")))
+    out_console.print(table)
+    out_console.print(f"wrote {run_dir / 'coupling.json'}, {run_dir / 'coupling.png'}")
 
 
 def main() -> None:  # pragma: no cover - entry point

@@ -34,8 +34,9 @@ from sunstrip.exr_stream import read_channel, write_exr
 FRAMES = "frames.exr"
 MANIFEST = "manifest.json"
 IRRADIANCE_UNITS = "W m^-2 nm^-1"
-UNITS_NOTE = (f"irradiance: pixel-averaged spectral irradiance on the CCD in {IRRADIANCE_UNITS}; "
-              "rows: stage angles in manifest stage_angle_deg order; columns: pixel index")
+UNITS_NOTE = (f"irradiance (x channel), irradiance_y (y channel of a two-axis head): "
+              f"pixel-averaged spectral irradiance on the CCD in {IRRADIANCE_UNITS}; rows: "
+              "frames in manifest stage_angle_deg / cross_angle_deg order; columns: pixel")
 
 
 def existing_hash(out: Path) -> str | None:
@@ -77,14 +78,15 @@ def run_render(scene: Scene, out: Path, *, force: bool = False,
                                f"(hash {str(old)[:12]}); pass --force to replace it")
     partial = out / f".partial-{h[:12]}"
     partial.mkdir(exist_ok=True)
-    angles = scene.sweep.angles_rad()
+    angles, cross = scene.sweep.grid_rad()
     slices = batch_slices(len(angles), scene.render.batch_frames)
+    shape = (2, scene.ccd.n_pixels) if scene.ccd.channels == "xy" else (scene.ccd.n_pixels,)
     done = {b: strips for b in range(len(slices))
-            if (strips := _load_batch(partial, b, slices[b], scene.ccd.n_pixels)) is not None}
+            if (strips := _load_batch(partial, b, slices[b], shape)) is not None}
     if on_start:
         on_start(sum(slices[b].stop - slices[b].start for b in done), len(angles))
 
-    for b, strips in render_batches(scene, angles, skip=done.keys()):
+    for b, strips in render_batches(scene, angles, cross_angle_rad=cross, skip=done.keys()):
         buf = io.BytesIO()
         np.save(buf, strips)
         atomic_write_bytes(partial / f"batch_{b:05d}.npy", buf.getvalue())
@@ -93,26 +95,29 @@ def run_render(scene: Scene, out: Path, *, force: bool = False,
             progress(slices[b].stop - slices[b].start, len(angles))
 
     frames = np.concatenate([done[b] for b in range(len(slices))])
-    write_exr(out / FRAMES, {"irradiance": frames},
-                     {"sunstrip_config_hash": h, "sunstrip_units": UNITS_NOTE,
-                      "sunstrip_scene": scene.name})
-    manifest = render_manifest(scene, h, angles, time.perf_counter() - t0)
+    channels = ({"irradiance": frames[:, 0], "irradiance_y": frames[:, 1]}
+                if frames.ndim == 3 else {"irradiance": frames})
+    write_exr(out / FRAMES, channels,
+              {"sunstrip_config_hash": h, "sunstrip_units": UNITS_NOTE,
+               "sunstrip_scene": scene.name})
+    manifest = render_manifest(scene, h, angles, time.perf_counter() - t0, cross)
     atomic_write_json(out / MANIFEST, manifest)
     shutil.rmtree(partial, ignore_errors=True)
     return manifest
 
 
-def _load_batch(partial: Path, b: int, sl: slice, n_pixels: int) -> np.ndarray | None:
+def _load_batch(partial: Path, b: int, sl: slice, shape: tuple) -> np.ndarray | None:
     """A finished batch, or None when absent or unreadable (it is then rendered again)."""
     try:
         strips = np.load(partial / f"batch_{b:05d}.npy", allow_pickle=False)
     except (OSError, ValueError):
         return None
-    ok = strips.dtype == np.float32 and strips.shape == (sl.stop - sl.start, n_pixels)
+    ok = strips.dtype == np.float32 and strips.shape == (sl.stop - sl.start, *shape)
     return strips if ok else None
 
 
-def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float) -> dict:
+def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float,
+                    cross: np.ndarray | None = None) -> dict:
     """The manifest of a render: resolved scene, truth angles, provenance, wall time (s)."""
     mitsuba = describe()
     return {
@@ -120,12 +125,15 @@ def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float) -> 
         "config_hash": h,
         "scene": resolved_dict(scene),
         "stage_angle_deg": np.rad2deg(angles).tolist(),
+        "cross_angle_deg": np.rad2deg(np.zeros_like(angles) if cross is None else cross)
+        .tolist(),
         "n_frames": len(angles),
         "n_pixels": scene.ccd.n_pixels,
         "samples_per_pixel": scene.render.spp,
         "paths_per_frame": scene.render.spp * scene.ccd.n_pixels,
         "seed": scene.render.seed,
-        "channels": {"irradiance": IRRADIANCE_UNITS},
+        "channels": {"irradiance": IRRADIANCE_UNITS} | (
+            {"irradiance_y": IRRADIANCE_UNITS} if scene.ccd.channels == "xy" else {}),
         "units_note": UNITS_NOTE,
         "variant": mitsuba["variant"],
         "versions": {"sunstrip": __version__, "mitsuba": mitsuba["mitsuba"],

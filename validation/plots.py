@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["exposed_figure", "ptc_figure", "save_figure", "strips_figure"]
+__all__ = ["coupling_figure", "exposed_figure", "ptc_figure", "save_figure", "strips_figure"]
 
 _DEFAULT_PROFILE_COUNT = 5
 _PNG_DPI = 120
@@ -175,6 +175,39 @@ def ptc_figure(mean_dn: np.ndarray, var_dn2: np.ndarray, used: np.ndarray, *,
     ax.set_xlabel("mean signal above bias [DN]")
     ax.set_ylabel("temporal variance [DN$^2$]")
     ax.legend(fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def coupling_figure(coupling, *, title: str = "") -> Figure:
+    """Cross-axis coupling of a two-axis head (a :class:`validation.two_axis.Coupling`).
+
+    Left: how far each channel's reading moves with the other angle, against the angle it
+    measures (one curve per other-angle value). Right: each angle's worst error over the
+    other angle, after the one-axis and after the two-dimensional calibration.
+    """
+    c = coupling
+    fig = Figure(figsize=(12.0, 4.6), layout="constrained")
+    ax_shift, ax_err = fig.subplots(1, 2)
+    step = max(1, len(c.cross_deg) // 6)
+    for j in range(0, len(c.cross_deg), step):
+        ax_shift.plot(c.stage_deg, c.shift_x[j], label=f"x channel, cross {c.cross_deg[j]:+.2f}")
+    ax_shift.set_xlabel("stage angle [deg]")
+    ax_shift.set_ylabel("x reading minus its value at cross 0 [arcsec]")
+    ax_shift.set_title("coupling: x channel against the cross angle")
+    ax_shift.legend(fontsize="x-small")
+    for name, arr, style in (("1-D calibration", c.error_1d_x, "-"),
+                             ("2-D calibration", c.error_2d_x, "--")):
+        ax_err.plot(c.stage_deg, np.nanmax(np.abs(arr), axis=0), style, label=f"x: {name}")
+    for name, arr, style in (("1-D calibration", c.error_1d_y, "-"),
+                             ("2-D calibration", c.error_2d_y, "--")):
+        ax_err.plot(c.cross_deg, np.nanmax(np.abs(arr), axis=1), style, label=f"y: {name}")
+    ax_err.set_yscale("log")
+    ax_err.set_xlabel("measured angle [deg]")
+    ax_err.set_ylabel("worst error over the other angle [arcsec]")
+    ax_err.set_title("after calibration (2-D: scored off its fitting points)")
+    ax_err.legend(fontsize="small")
     if title:
         fig.suptitle(title)
     return fig

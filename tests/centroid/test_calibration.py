@@ -73,3 +73,19 @@ def test_two_axes_combine_into_the_sun_vector():
         pytest.approx(ay)
     theta, phi = two_axis_angles(0.0, ay)
     assert theta == pytest.approx(abs(ay)) and phi == pytest.approx(-np.pi / 2)
+
+
+def test_two_dimensional_calibration_is_exact_on_a_bilinear_truth():
+    from scipy.interpolate import RegularGridInterpolator
+
+    from centroid.calibration import fit_calibration_2d
+
+    x, y = np.meshgrid(np.linspace(10, 140, 27), np.linspace(10, 140, 27))
+    x, y = x.ravel(), y.ravel()
+    probe = fit_calibration_2d(x, y, (x - 74.5) * RAD_PER_PX)
+    kx, ky = probe.knots_x_px, probe.knots_y_px
+    rng = np.random.default_rng(1)
+    table = rng.normal(0, 1e-4, (len(kx), len(ky))) + (kx[:, None] - 74.5) * RAD_PER_PX
+    truth = RegularGridInterpolator((kx, ky), table)(np.stack([x, y], 1))
+    cal = fit_calibration_2d(x, y, truth)      # the same data give the same knots
+    assert np.abs(cal(x, y) - truth).max() < 1e-9

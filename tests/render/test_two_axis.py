@@ -1,0 +1,55 @@
+"""Two-axis heads: the x channel at zero cross angle is the single-axis render, swapping
+the stage axes swaps the channels, and the cross-axis coupling is small and measured."""
+
+import numpy as np
+import pytest
+
+from render.sun import sun_direction, sun_frames
+from render.sweep import render_sweep
+from render.tracer import StripTracer
+from scenes.load import load_scene, replace
+from validation.profile import centroid_px
+from validation.two_axis import coupling_study
+
+
+@pytest.fixture(scope="module")
+def preset():
+    return replace(load_scene(), {"render.spp": 64})
+
+
+def test_zero_cross_angle_equals_the_single_axis_render(preset):
+    angles = np.deg2rad(np.linspace(-1.0, 1.0, 9))
+    single = render_sweep(preset, angles)
+    two = render_sweep(replace(preset, {"ccd.channels": "xy"}), angles, 0.0)
+    assert two.shape == (9, 2, preset.ccd.n_pixels)
+    assert np.array_equal(two[:, 0], single)
+
+
+def test_swapping_the_axes_swaps_the_channels(preset):
+    tracer = StripTracer(preset, spp=256)
+    a, b = np.deg2rad([0.7, -0.3, 1.0]), np.deg2rad([-0.4, 0.9, 1.1])
+    x_ab = tracer.render(a, np.arange(3), b, "x")
+    y_ba = tracer.render(b, np.arange(3), a, "y")
+    assert np.abs(x_ab - y_ba).max() < 0.01 * x_ab.max()
+    assert centroid_px(x_ab) == pytest.approx(centroid_px(y_ba), abs=2e-3)
+
+
+def test_frames_are_orthonormal_and_reduce_to_single_axis():
+    f = sun_frames(np.deg2rad([0.5, -1.1]), np.deg2rad([0.8, 0.2]), "y")
+    c, e1, e2 = f[:, 0:3], f[:, 3:6], f[:, 6:9]
+    for u, v in ((c, e1), (c, e2), (e1, e2)):
+        assert np.abs((u * v).sum(1)).max() < 1e-12
+    th = np.deg2rad(0.9)
+    assert sun_direction([th])[0] == pytest.approx([-np.sin(th), 0, np.cos(th)], abs=1e-15)
+
+
+def test_cross_axis_coupling_is_small_and_zero_at_zero(preset):
+    scene = replace(preset, {"ccd.channels": "xy", "sweep.count": 5, "sweep.cross_count": 5,
+                             "sweep.cross_start_deg": -1.2, "sweep.cross_stop_deg": 1.2})
+    stage, cross = scene.sweep.grid_rad()
+    frames = render_sweep(scene)
+    c = coupling_study(frames, stage, cross, count=5, cross_count=5,
+                       pixel_angle_arcsec=scene.pixel_angle_arcsec)
+    assert c.shift_x.shape == (5, 5) and np.all(c.shift_x[2] == 0)
+    assert 0 < c.worst("shift_x") < 2.0                     # arcsec
+    assert c.worst("shift_y", within_deg=0.9) < 1.0

@@ -1,0 +1,88 @@
+"""Two-axis heads: cross-axis coupling, before and after a two-dimensional calibration.
+
+Pure numpy on rendered (or exposed) strips of both channels over a 2-D stage grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from centroid.calibration import ARCMIN, fit_calibration, fit_calibration_2d
+from centroid.estimators import threshold_centroid
+
+ARCSEC = ARCMIN / 60
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """Cross-axis coupling of both channels on a (cross, stage) grid, arcsec.
+
+    Attributes
+    ----------
+    stage_deg, cross_deg : the grid's axes (the x channel measures the stage angle, the
+        y channel the cross angle)
+    shift_x, shift_y : how far each channel's reading moves with the *other* angle,
+        against its reading at the other angle's zero (pixels converted to arcsec)
+    error_1d_x, error_1d_y : each angle's error after a one-axis calibration fitted at the
+        other angle's zero
+    error_2d_x, error_2d_y : the same after the 2-D (piecewise-bilinear) calibration,
+        fitted on half the grid (a checkerboard) and scored on the other half (NaN on the
+        fitting half)
+    """
+
+    stage_deg: np.ndarray
+    cross_deg: np.ndarray
+    shift_x: np.ndarray
+    shift_y: np.ndarray
+    error_1d_x: np.ndarray
+    error_1d_y: np.ndarray
+    error_2d_x: np.ndarray
+    error_2d_y: np.ndarray
+
+    def worst(self, name: str, within_deg: float | None = None) -> float:
+        """Largest |value| of a field; optionally only where the measured angle is within
+        +-``within_deg`` (the x channel's stage angle, the y channel's cross angle)."""
+        a = getattr(self, name)
+        if within_deg is not None:
+            if name.endswith("_x"):
+                a = a[:, np.abs(self.stage_deg) <= within_deg]
+            else:
+                a = a[np.abs(self.cross_deg) <= within_deg, :]
+        return float(np.nanmax(np.abs(a)))
+
+
+def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndarray, *,
+                   count: int, cross_count: int, pixel_angle_arcsec: float,
+                   threshold_fraction: float = 0.1) -> Coupling:
+    """Coupling of a two-axis render: frames (n, 2, n_pixels), cross angle outer.
+
+    Parameters
+    ----------
+    frames : noise-free strips of channels x and y
+    stage_rad, cross_rad : (n,) the grid, ``cross_count`` blocks of ``count`` stage angles
+    """
+    if frames.ndim != 3 or frames.shape[1] != 2:
+        raise ValueError("coupling_study needs the frames of a two-axis render (n, 2, n_px)")
+    if cross_count < 3 or count < 3:
+        raise ValueError("coupling_study needs at least a 3 x 3 grid")
+    shape = (cross_count, count)
+    pos = threshold_centroid(frames, threshold_fraction=threshold_fraction).position_px
+    x, y = pos[:, 0].reshape(shape), pos[:, 1].reshape(shape)
+    a, b = stage_rad.reshape(shape), cross_rad.reshape(shape)
+    j0 = int(np.argmin(np.abs(b[:, 0])))      # the cross angle nearest zero
+    i0 = int(np.argmin(np.abs(a[0])))         # the stage angle nearest zero
+    shift_x = (x - x[j0][None, :]) * pixel_angle_arcsec
+    shift_y = (y - y[:, i0][:, None]) * pixel_angle_arcsec
+    cal_x = fit_calibration(x[j0], a[j0])
+    cal_y = fit_calibration(y[:, i0], b[:, i0])
+    e1x = (cal_x(x) - a) / ARCSEC
+    e1y = (cal_y(y) - b) / ARCSEC
+    fit = (np.add.outer(np.arange(shape[0]), np.arange(shape[1])) % 2) == 0
+    c2x = fit_calibration_2d(x[fit], y[fit], a[fit], along="x")
+    c2y = fit_calibration_2d(x[fit], y[fit], b[fit], along="y")
+    e2x = np.where(fit, np.nan, (c2x(x, y) - a) / ARCSEC)
+    e2y = np.where(fit, np.nan, (c2y(x, y) - b) / ARCSEC)
+    return Coupling(np.rad2deg(a[0]), np.rad2deg(b[:, 0]), shift_x, shift_y, e1x, e1y, e2x,
+                    e2y)
