@@ -1,8 +1,9 @@
 """Sweeps: a scene's stage angles cut into batches, each one kernel launch.
 
 A frame's strip depends only on the scene, the seed and the frame's index in its sweep
-(its stage-angle index, for two-axis sweeps), never on the batch it is rendered in, so any subset of batches can be rendered, saved,
-and the rest rendered later (resume) with an identical result.
+(its stage-angle index, for two-axis sweeps), never on the batch it is rendered in, so
+any subset of batches can be rendered, saved, and the rest rendered later (resume) with
+an identical result.
 """
 
 from __future__ import annotations
