@@ -29,6 +29,8 @@ class LensGeometry:
     length_mm: float
     flat_z_mm: float
     segments: int
+    decentre_mm: float = 0.0
+    tilt_rad: float = 0.0
 
     @property
     def vertex_z_mm(self) -> float:
@@ -48,14 +50,28 @@ class LensGeometry:
     def n_front(self) -> int:
         return 2 * self.segments
 
+    def placement(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation (3, 3) and translation (3,) taking lens-nominal to head coordinates.
+
+        The lens turns by ``tilt_rad`` about the y axis through its flat face's centre,
+        then shifts by ``decentre_mm`` along x.
+        """
+        c, s = np.cos(self.tilt_rad), np.sin(self.tilt_rad)
+        rot = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        pivot = np.array([0.0, 0.0, self.flat_z_mm])
+        return rot, pivot - rot @ pivot + np.array([self.decentre_mm, 0.0, 0.0])
+
 
 def lens_geometry(scene: Scene, segments: int | None = None) -> LensGeometry:
     """The scene's lens placed at its CCD distance."""
     lens = scene.lens
+    mis = scene.misalignment
     return LensGeometry(radius_mm=lens.radius_mm, aperture_mm=lens.aperture_mm,
                         thickness_mm=lens.center_thickness_mm, length_mm=lens.length_mm,
                         flat_z_mm=scene.ccd_distance_mm,
-                        segments=segments or lens.segments)
+                        segments=segments or lens.segments,
+                        decentre_mm=mis.lens_decentre_um * 1e-3,
+                        tilt_rad=np.deg2rad(mis.lens_tilt_deg))
 
 
 def lens_arrays(geom: LensGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -103,7 +119,9 @@ def lens_arrays(geom: LensGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         fan = np.stack([np.full(len(i), base), base + i, base + i + 1], 1)
         tri.append(fan)
     pos, nrm, tri = np.concatenate(pos), np.concatenate(nrm), np.concatenate(tri)
-    return pos, nrm, _wind_outwards(pos, nrm, tri).astype(np.uint32)
+    tri = _wind_outwards(pos, nrm, tri).astype(np.uint32)
+    rot, shift = geom.placement()
+    return pos @ rot.T + shift, nrm @ rot.T, tri
 
 
 def _wind_outwards(pos, nrm, tri):

@@ -41,6 +41,8 @@ class TracerSetup:
     pitch_mm: float
     paths_per_frame: int
     seed: int
+    ccd_tilt_rad: float = 0.0
+    ccd_rotation_rad: float = 0.0
 
 
 def sobol_points(n: int, seed: int) -> np.ndarray:
@@ -90,7 +92,9 @@ class StripTracer:
             geom=lens_geometry(scene, segments), disc=disc_model(scene),
             index=scene.lens.index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
             pitch_mm=scene.ccd.pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
-            seed=scene.render.seed if seed is None else seed)
+            seed=scene.render.seed if seed is None else seed,
+            ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),
+            ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)))
         self.bsdf = mi.load_dict({"type": "dielectric", "int_ior": self.setup.index,
                                   "ext_ior": 1.0})
         self.mesh = lens_mesh(self.setup.geom, self.bsdf)
@@ -137,7 +141,10 @@ class StripTracer:
         k, radiance, jac = sample_disc(s.disc, c, e1, e2, mi.Point2f(u[0], u[2]))
         a = (u[1] - 0.5) * g.aperture_mm
         back = (g.vertex_z_mm + 1.0 - g.rim_z_mm) / -k.z
-        ray = mi.Ray3f(mi.Point3f(a, 0.0, g.rim_z_mm) - k * back, k)
+        rot, shift = g.placement()          # the stop moves with the lens
+        stop = mi.Point3f(*(float(shift[i] + rot[i, 2] * g.rim_z_mm) for i in range(3))) \
+            + mi.Vector3f(*(float(rot[i, 0]) for i in range(3))) * a
+        ray = mi.Ray3f(stop - k * back, k)
         # power per unit length along y: L dOmega cos, times the aperture width
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
@@ -153,9 +160,13 @@ class StripTracer:
             ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
             prim_lo, prim_hi = g.n_front, g.n_front + 2
 
-        # onto the CCD plane z = 0
-        t = -ray.o.z / ray.d.z
-        x = ray.o.x + t * ray.d.x
+        # onto the CCD: the plane through the origin turned by the tilt about y; the row's
+        # coordinate along it, divided by cos(rotation about z) (the band is uniform along
+        # y, so a row turned by phi samples it at x cos phi)
+        ct, st = float(np.cos(s.ccd_tilt_rad)), float(np.sin(s.ccd_tilt_rad))
+        t = -(ray.o.z * ct - ray.o.x * st) / (ray.d.z * ct - ray.d.x * st)
+        x = ((ray.o.x + t * ray.d.x) * ct + (ray.o.z + t * ray.d.z) * st) \
+            / float(np.cos(s.ccd_rotation_rad))
         pix = mi.Int32(dr.floor(x / s.pitch_mm + 0.5 * s.n_pixels))
         active &= (pix >= 0) & (pix < s.n_pixels) & (ray.d.z < 0) & (weight > 0)
         gidx = dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)

@@ -108,6 +108,18 @@ class Sun(_Frozen):
         return self.spectral_irradiance_1au_w_m2_nm / self.distance_au**2
 
 
+class Misalignment(_Frozen):
+    """Assembly errors of the head (all zero: the nominal sensor).
+
+    The CCD turns about its row's centre, the lens about the centre of its flat face.
+    """
+
+    ccd_tilt_deg: float = Field(0.0, ge=-10, le=10, description="CCD about y (along the row)")
+    ccd_rotation_deg: float = Field(0.0, ge=-10, le=10, description="CCD about the optical axis")
+    lens_decentre_um: float = Field(0.0, ge=-2000, le=2000, description="lens along x")
+    lens_tilt_deg: float = Field(0.0, ge=-10, le=10, description="lens about y")
+
+
 class Sweep(_Frozen):
     """Stage angles, evenly spaced from ``start_deg`` to ``stop_deg`` inclusive.
 
@@ -199,6 +211,7 @@ class Scene(_Frozen):
     sweep: Sweep
     render: Render
     detector: Detector
+    misalignment: Misalignment = Misalignment()
 
     @computed_field
     @cached_property

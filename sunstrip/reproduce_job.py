@@ -83,7 +83,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                   step: Callable[[str], None] | None = None) -> dict:
     """Run everything; return the summary (also written to ``out/summary.json``)."""
     from render.sun import disc_model
-    from validation import cases, experiment, summary
+    from validation import cases, experiment, summary, tolerances
 
     t0 = time.perf_counter()
     plan = QUICK if quick else FULL
@@ -149,6 +149,14 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     asym = cases.asymmetry(cal_irr, cal_angle, fixed_irr[3], scene,
                            central_radiance=disc.central_radiance,
                            transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2)
+    say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
+    from render.tracer import StripTracer
+
+    def render_strips(sc: Scene, angles_rad: np.ndarray) -> np.ndarray:
+        return StripTracer(sc, spp=plan.sweep_spp, seed=seed + 6).render(
+            angles_rad, np.arange(len(angles_rad)))
+
+    tol = tolerances.sensitivities(scene, render_strips)
     say("experiment: calibrate on one sweep, test on the other")
     exp = experiment.paper_experiment(cal_dn, cal_flags, cal_angle, test_dn, test_flags,
                                       test_angle, scene)
@@ -170,6 +178,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         scene=scene, plan_name="quick" if quick else "full", random=random_main,
         random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
         asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
+        tolerances=tol,
         fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())

@@ -56,6 +56,7 @@ def narrative(r, m: dict) -> list:
     out += _fixed(r)
     out += _invariance(r, px)
     out += _asymmetry(r, px)
+    out += _tolerances(r)
     out.append(Heading("Provenance"))
     s = r.scene
     out.append(Paragraph(
@@ -184,3 +185,21 @@ def _asymmetry(r, px) -> list:
     return [Heading("Asymmetric images"),
             Table(("case", "centroid shift (\")"), tuple(rows)),
             Image("asymmetry.png", "truncation, stray-light gradient, sunspot, lens")]
+
+
+def _tolerances(r) -> list:
+    if not r.tolerances:
+        return []
+    angles = r.tolerances[0].angle_deg
+    rows = tuple((t.key.split(".")[-1], f"{t.step:g} {t.unit}",
+                  *(_f(v) for v in t.per_unit_arcsec), _f(np.abs(t.shift_arcsec).max()),
+                  _f(t.nonlinear_arcsec)) for t in r.tolerances)
+    return [Heading("Misalignment sensitivity"),
+            Paragraph("Each assembly error rendered at -step and +step with the same seed "
+                      "(the render noise cancels); the centroid's shift per unit, and what "
+                      "stays of the +step shift after a straight line in the angle (offset "
+                      "and scale, which a recalibration absorbs) is removed. An image that "
+                      "moves also moves along the threshold's S-curve; that is in the "
+                      "non-linear part too."),
+            Table(("misalignment", "step", *(f"\" per unit at {a:g} deg" for a in angles),
+                   "largest shift at +step (\")", "non-linear part at +step (\")"), rows)]

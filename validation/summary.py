@@ -53,6 +53,7 @@ class Results:
     edge: Experiment
     fine: tuple[np.ndarray, np.ndarray]
     variants: tuple[tuple[str, Experiment], ...]
+    tolerances: tuple
     fixed_profile: np.ndarray
     wall_s: float
 
