@@ -42,7 +42,7 @@ class DiscModel:
 
 def disc_model(scene: Scene) -> DiscModel:
     """The scene's Sun as a :class:`DiscModel`."""
-    r = sunlib.semidiameter_rad(scene.sun.distance_au)
+    r = sunlib.semidiameter_rad(scene.sun.au)
     coeffs = scene.sun.limb_coefficients
     return DiscModel(r, coeffs, sunlib.central_radiance(
         scene.sun.spectral_irradiance_w_m2_nm, r, coeffs))

@@ -7,6 +7,7 @@ resolved here as computed fields, so a dumped scene is the full resolved configu
 
 from __future__ import annotations
 
+import datetime
 import math
 from functools import cached_property
 from typing import Literal
@@ -83,17 +84,33 @@ class Ccd(_Frozen):
 class Sun(_Frozen):
     """The solar disc: size from distance, limb darkening, monochrome irradiance."""
 
-    distance_au: float = Field(1.0, ge=0.9, le=1.1)
+    distance_au: float | None = Field(None, ge=0.9, le=1.1, description="default 1 AU")
+    date: datetime.date | None = Field(None, strict=False, description="sets the distance "
+                                       "(a TOML date or YYYY-MM-DD; give one of the two)")
     limb_darkening: Literal["neckel_labs", "linear", "uniform"] = "neckel_labs"
     linear_u: float = Field(0.6, ge=0.0, le=1.0, description="coefficient of the linear law")
     wavelength_nm: float = Field(ge=401.97, le=1046.6)
     spectral_irradiance_1au_w_m2_nm: float = Field(gt=0, description="at normal incidence, 1 AU")
 
+    @model_validator(mode="after")
+    def _one_distance(self) -> Sun:
+        if self.distance_au is not None and self.date is not None:
+            raise ValueError("sun.date: give sun.distance_au or sun.date, not both")
+        return self
+
+    @computed_field
+    @cached_property
+    def au(self) -> float:
+        """The Earth-Sun distance used (AU): ``distance_au``, from ``date``, or 1."""
+        if self.date is not None:
+            return sun.distance_au_on(self.date)
+        return 1.0 if self.distance_au is None else self.distance_au
+
     @computed_field
     @cached_property
     def semidiameter_arcsec(self) -> float:
-        """Angular semidiameter (arcsec) at ``distance_au``."""
-        return sun.semidiameter_rad(self.distance_au) / sun.ARCSEC
+        """Angular semidiameter (arcsec) at the distance :attr:`au`."""
+        return sun.semidiameter_rad(self.au) / sun.ARCSEC
 
     @computed_field
     @cached_property
@@ -104,8 +121,8 @@ class Sun(_Frozen):
     @computed_field
     @cached_property
     def spectral_irradiance_w_m2_nm(self) -> float:
-        """Irradiance at normal incidence at ``distance_au`` (inverse square)."""
-        return self.spectral_irradiance_1au_w_m2_nm / self.distance_au**2
+        """Irradiance at normal incidence at the distance :attr:`au` (inverse square)."""
+        return self.spectral_irradiance_1au_w_m2_nm / self.au**2
 
 
 class Misalignment(_Frozen):

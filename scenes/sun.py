@@ -8,6 +8,7 @@ Angles are in radians unless the name says otherwise.
 from __future__ import annotations
 
 import math
+from datetime import date
 
 import numpy as np
 
@@ -33,6 +34,20 @@ def semidiameter_rad(distance_au: float) -> float:
     sin(rho) = R_sun / d; R_sun follows from 959.63" at 1 AU.
     """
     return math.asin(math.sin(SEMIDIAMETER_1AU_ARCSEC * ARCSEC) / distance_au)
+
+
+def distance_au_on(day: date) -> float:
+    """Earth-Sun distance (AU) on a date, to ~1e-4 AU.
+
+    Notes
+    -----
+    The Astronomical Almanac's low-precision formula: with g = 357.529 + 0.98560028 D deg
+    (D days from J2000.0), R = 1.00014 - 0.01671 cos g - 0.00014 cos 2g. It spans
+    0.98329 (perihelion, early January) to 1.01671 AU (aphelion, early July).
+    """
+    days = (day - date(2000, 1, 1)).days - 0.5          # J2000.0 = 2000-01-01 12:00 TT
+    g = math.radians(357.529 + 0.98560028 * days)
+    return 1.00014 - 0.01671 * math.cos(g) - 0.00014 * math.cos(2 * g)
 
 
 def neckel_labs_coefficients(wavelength_nm: float) -> tuple[float, ...]:

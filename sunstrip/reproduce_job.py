@@ -59,6 +59,8 @@ EXPERIMENT_VARIANTS = (
      {"detector.noise_model": "paper", "detector.paper_delta": 1e-9,
       "detector.prnu_sigma": 0.0}),
 )
+#: Dates of the solar-distance case (near perihelion and aphelion).
+SOLAR_DATES = (("perihelion", "2026-01-03"), ("aphelion", "2026-07-04"))
 #: The paper-noise levels of the sigma-against-delta figure.
 DELTAS = (1 / 2500, 1 / 1000, 1 / 300, 1 / 100, 1 / 50)
 
@@ -123,6 +125,14 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
         cache, "fine")
 
+    say("render: the test sweep at perihelion and aphelion")
+    distances = []
+    for label, day in SOLAR_DATES:
+        sc = replace(test_scene, {"sun.date": day}, source="reproduce")
+        irr, ang = cached_render(sc, cache, f"test-{label}")
+        distances.append((f"{label} ({day})", sc.sun.au, irr, ang))
+    distances.append(("1 AU (the test sweep)", 1.0, test_irr, test_angle))
+
     say("expose: calibration, test and fine sweeps")
     conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
     cal_dn, cal_flags = expose_frames(cal_irr, conv, noise_seed=1,
@@ -149,6 +159,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     asym = cases.asymmetry(cal_irr, cal_angle, fixed_irr[3], scene,
                            central_radiance=disc.central_radiance,
                            transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2)
+    solar = cases.solar_distance(cal_irr, cal_angle, distances)
     say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
     from render.tracer import StripTracer
 
@@ -178,7 +189,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         scene=scene, plan_name="quick" if quick else "full", random=random_main,
         random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
         asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
-        tolerances=tol,
+        tolerances=tol, solar=solar,
         fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())

@@ -57,6 +57,7 @@ def narrative(r, m: dict) -> list:
     out += _invariance(r, px)
     out += _asymmetry(r, px)
     out += _tolerances(r)
+    out += _solar(r)
     out.append(Heading("Provenance"))
     s = r.scene
     out.append(Paragraph(
@@ -203,3 +204,16 @@ def _tolerances(r) -> list:
                       "non-linear part too."),
             Table(("misalignment", "step", *(f"\" per unit at {a:g} deg" for a in angles),
                    "largest shift at +step (\")", "non-linear part at +step (\")"), rows)]
+
+
+def _solar(r) -> list:
+    s = r.solar
+    rows = tuple((label, _f(au, 6), _f(c), _f(w)) for label, au, c, w in zip(
+        s.label, s.au, s.max_central_arcsec, s.max_arcsec, strict=True))
+    return [Heading("Solar distance"),
+            Paragraph("The calibration made at 1 AU, applied to noise-free sweeps at the "
+                      "year's extremes (the disc 1.7 % larger or smaller): errors in arcsec. "
+                      "The centroid of a whole image ignores the symmetric change; the "
+                      "truncated centroid does not."),
+            Table(("distance", "AU", f"max error within +-{s.central_deg:g} deg",
+                   "max error, whole field"), rows)]

@@ -54,6 +54,7 @@ class Results:
     fine: tuple[np.ndarray, np.ndarray]
     variants: tuple[tuple[str, Experiment], ...]
     tolerances: tuple
+    solar: object
     fixed_profile: np.ndarray
     wall_s: float
 

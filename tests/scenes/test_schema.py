@@ -126,3 +126,16 @@ def test_central_radiance_integrates_to_the_irradiance():
     integrand = l0 * sun.limb_intensity(sun.mu_of_angle(rho, r), coeffs) * np.cos(rho) \
         * np.sin(rho) * 2 * np.pi
     assert np.trapezoid(integrand, rho) == pytest.approx(1.0, rel=1e-6)
+
+
+def test_solar_distance_from_the_date(preset):
+    peri = replace(preset, {"sun.date": "2026-01-03"})
+    aph = replace(preset, {"sun.date": "2026-07-04"})
+    assert peri.sun.au == pytest.approx(0.98329, abs=2e-4)
+    assert aph.sun.au == pytest.approx(1.01671, abs=2e-4)
+    assert peri.sun.semidiameter_arcsec == pytest.approx(959.63 / peri.sun.au, rel=1e-6)
+    assert peri.sun.spectral_irradiance_w_m2_nm == pytest.approx(1.42 / peri.sun.au**2)
+    with pytest.raises(SceneError, match="not both"):
+        replace(preset, {"sun.date": "2026-01-03", "sun.distance_au": 1.0})
+    with pytest.raises(SceneError, match="sun.date"):
+        replace(preset, {"sun.date": "2026-13-03"})
