@@ -17,6 +17,15 @@ from render.tracer import StripTracer
 from scenes.schema import Scene
 
 
+def make_tracer(scene: Scene):
+    """The scene's tracer: monochrome, or one per wavelength sample for a band."""
+    if scene.spectrum.kind == "band":
+        from render.spectral import BandTracer
+
+        return BandTracer(scene)
+    return StripTracer(scene)
+
+
 def batch_slices(n_frames: int, batch_frames: int) -> list[slice]:
     """The sweep's batches: consecutive frame ranges of ``batch_frames`` (last may be short)."""
     return [slice(i, min(i + batch_frames, n_frames)) for i in range(0, n_frames, batch_frames)]
@@ -55,7 +64,7 @@ def render_batches(scene: Scene, stage_angle_rad: np.ndarray, *, cross_angle_rad
     todo = [b for b in range(len(slices)) if b not in skip]
     if not todo:
         return
-    tracer = tracer or StripTracer(scene)
+    tracer = tracer or make_tracer(scene)
     channels = CHANNELS if scene.ccd.channels == "xy" else ("x",)
     for b in todo:
         sl = slices[b]

@@ -148,17 +148,8 @@ class StripTracer:
         # power per unit length along y: L dOmega cos, times the aperture width
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
-        ctx = mi.BSDFContext(mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission)
-        prim_lo, prim_hi = 0, g.n_front
-        active = mi.Bool(True)
-        for _ in range(2):
-            si = self.mi_scene.ray_intersect(ray, active)
-            active &= si.is_valid() & (si.prim_index >= prim_lo) & (si.prim_index < prim_hi)
-            bs, w = self.bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
-            d = si.to_world(bs.wo)
-            weight *= w[0]
-            ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
-            prim_lo, prim_hi = g.n_front, g.n_front + 2
+        ray, transmittance, active = self._through_lens(ray)
+        weight *= transmittance
 
         # onto the CCD: the plane through the origin turned by the tilt about y; the row's
         # coordinate along it, divided by cos(rotation about z) (the band is uniform along
@@ -172,6 +163,47 @@ class StripTracer:
         gidx = dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
         dr.eval(gidx, weight)
         return gidx.numpy(), np.where(active.numpy(), weight.numpy(), 0.0)
+
+
+    def _through_lens(self, ray):
+        """Refract a ray through the curved, then the flat face (Fresnel-weighted).
+
+        Returns the ray leaving the flat face, the transmittance of both faces, and
+        whether the ray went through them (it hit neither an edge nor a cap).
+        """
+        mi = mitsuba()
+        g = self.setup.geom
+        ctx = mi.BSDFContext(mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission)
+        prim_lo, prim_hi = 0, g.n_front
+        active = mi.Bool(True)
+        transmittance = mi.Float(1.0)
+        for _ in range(2):
+            si = self.mi_scene.ray_intersect(ray, active)
+            active &= si.is_valid() & (si.prim_index >= prim_lo) & (si.prim_index < prim_hi)
+            bs, w = self.bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
+            d = si.to_world(bs.wo)
+            transmittance *= w[0]
+            ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
+            prim_lo, prim_hi = g.n_front, g.n_front + 2
+        return ray, transmittance, active
+
+    def focus_distance_mm(self, n_rays: int = 4001) -> float:
+        """Least-RMS focus of an on-axis collimated fan traced through the mesh (mm below
+        the flat face): the renderer's own check of :func:`scenes.optics.best_focus_distance_mm`.
+        """
+        mi = mitsuba()
+        g = self.setup.geom
+        h = ((np.arange(n_rays) + 0.5) / n_rays - 0.5) * g.aperture_mm
+        origin = mi.Point3f(mi.Float(h.astype(np.float32)), 0.0, g.vertex_z_mm + 1.0)
+        ray, w, active = self._through_lens(mi.Ray3f(origin, mi.Vector3f(0.0, 0.0, -1.0)))
+        ok = active.numpy()
+        x = ray.o.x.numpy()[ok].astype(np.float64)
+        slope = (ray.d.x.numpy() / ray.d.z.numpy())[ok].astype(np.float64)
+        wt = w.numpy()[ok].astype(np.float64)
+        # distance below the flat face where sum w (x - D s)^2 is least (x at the face)
+        below = g.flat_z_mm - ray.o.z.numpy()[ok].astype(np.float64)
+        x_face = x + below * slope
+        return float(np.sum(wt * x_face * slope) / np.sum(wt * slope * slope))
 
 
 def _to_unit(v):

@@ -77,6 +77,8 @@ class Ccd(_Frozen):
     channels: Literal["x", "xy"] = Field("x", description="x: one axis; xy: two orthogonal "
                                          "channels, identical lens + CCD each")
     focus: Literal["best", "paraxial"] = "best"
+    focus_wavelength_nm: float | None = Field(None, gt=200, lt=2500, description="the "
+                                              "wavelength the CCD is focused at")
     defocus_um: float = Field(0.0, ge=-5000, le=5000, description="added to the focus distance; "
                               "positive moves the CCD away from the lens")
 
@@ -123,6 +125,28 @@ class Sun(_Frozen):
     def spectral_irradiance_w_m2_nm(self) -> float:
         """Irradiance at normal incidence at the distance :attr:`au` (inverse square)."""
         return self.spectral_irradiance_1au_w_m2_nm / self.au**2
+
+
+class Spectrum(_Frozen):
+    """What light is rendered: one wavelength (``sun.wavelength_nm``) or a band.
+
+    A band is ``samples`` equal bins from ``start_nm`` to ``stop_nm``, weighted by the
+    solar spectrum (a 5772 K blackbody: no package here ships a tabulated extraterrestrial
+    spectrum) times the relative quantum efficiency of a front-illuminated silicon CCD
+    (:func:`scenes.spectra.silicon_qe`).
+    """
+
+    kind: Literal["mono", "band"] = "mono"
+    start_nm: float = Field(450.0, ge=401.97, le=1046.6)
+    stop_nm: float = Field(1000.0, ge=401.97, le=1046.6)
+    samples: int = Field(8, ge=1, le=64)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Spectrum:
+        if self.stop_nm <= self.start_nm:
+            raise ValueError(f"spectrum.stop_nm: {self.stop_nm} must exceed start_nm "
+                             f"{self.start_nm}")
+        return self
 
 
 class Misalignment(_Frozen):
@@ -229,16 +253,18 @@ class Scene(_Frozen):
     render: Render
     detector: Detector
     misalignment: Misalignment = Misalignment()
+    spectrum: Spectrum = Spectrum()
 
     @computed_field
     @cached_property
     def ccd_distance_mm(self) -> float:
-        """Flat lens face to CCD (mm) at the render wavelength, focus rule plus defocus.
+        """Flat lens face to CCD (mm): the focus rule at the focus wavelength, plus defocus.
 
         ``best``: least RMS blur of an on-axis fan by exact meridional tracing
-        (:func:`scenes.optics.best_focus_distance_mm`); ``paraxial``: f' - t/n.
+        (:func:`scenes.optics.best_focus_distance_mm`); ``paraxial``: f' - t/n. The focus
+        wavelength is ``ccd.focus_wavelength_nm``, by default the render wavelength.
         """
-        n = self.lens.index_at(self.sun.wavelength_nm)
+        n = self.lens.index_at(self.ccd.focus_wavelength_nm or self.sun.wavelength_nm)
         r, t = self.lens.radius_mm, self.lens.center_thickness_mm
         if self.ccd.focus == "best":
             d = optics.best_focus_distance_mm(r, t, self.lens.aperture_mm, n)

@@ -367,3 +367,33 @@ def solar_distance(cal_irr: np.ndarray, cal_angle_rad: np.ndarray, others, *,
         whole.append(np.nanmax(np.abs(err)))
     return SolarDistance(tuple(labels), tuple(aus), central_deg, np.asarray(central),
                          np.asarray(whole))
+
+
+# ------------------------------------------------------------------------------ spectrum
+
+@dataclass(frozen=True)
+class BandEffect:
+    """A band render against the monochrome one (pixels).
+
+    Attributes
+    ----------
+    angle_deg, centroid_shift_px : band minus monochrome centroid (10 % threshold) at the
+        fixed angles
+    thresholds, mono_pp_px, band_pp_px : the S-curve's peak to peak in both renders
+    """
+
+    angle_deg: np.ndarray
+    centroid_shift_px: np.ndarray
+    thresholds: tuple[float, ...]
+    mono_pp_px: np.ndarray
+    band_pp_px: np.ndarray
+
+
+def band_effect(mono: np.ndarray, band: np.ndarray, angle_deg: np.ndarray,
+                mono_method: MethodError, band_method: MethodError,
+                threshold_fraction: float = 0.1) -> BandEffect:
+    """How far band rendering moves the centroid and the S-curve (same angles, same sweep)."""
+    c = [threshold_centroid(x, threshold_fraction=threshold_fraction).position_px
+         for x in (mono, band)]
+    return BandEffect(np.asarray(angle_deg), c[1] - c[0], mono_method.thresholds,
+                      mono_method.peak_to_peak_px, band_method.peak_to_peak_px)

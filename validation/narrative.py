@@ -58,6 +58,7 @@ def narrative(r, m: dict) -> list:
     out += _asymmetry(r, px)
     out += _tolerances(r)
     out += _solar(r)
+    out += _band(r, px)
     out.append(Heading("Provenance"))
     s = r.scene
     out.append(Paragraph(
@@ -217,3 +218,18 @@ def _solar(r) -> list:
                       "truncated centroid does not."),
             Table(("distance", "AU", f"max error within +-{s.central_deg:g} deg",
                    "max error, whole field"), rows)]
+
+
+def _band(r, px) -> list:
+    b = r.spectral
+    rows = [(f"centroid shift at {a:g} deg", _f(v * px)) for a, v in zip(
+        b.angle_deg, b.centroid_shift_px, strict=True)]
+    rows += [(f"S-curve peak to peak at {100 * t:g} %", f"{_f(m * px)} -> {_f(w * px)}")
+             for t, m, w in zip(b.thresholds, b.mono_pp_px, b.band_pp_px, strict=True)]
+    return [Heading("Band against monochrome rendering"),
+            Paragraph("450-1000 nm in 8 samples (N-BK7 dispersion, Neckel & Labs limb "
+                      "darkening per wavelength, a 5772 K blackbody Sun times a silicon "
+                      "CCD's quantum efficiency), the CCD focused at the reference "
+                      "wavelength, against the monochrome render at 700.875 nm (arcsec)."),
+            Table(("quantity", "band minus monochrome / monochrome -> band (\")"),
+                  tuple(rows))]

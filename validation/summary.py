@@ -55,6 +55,7 @@ class Results:
     variants: tuple[tuple[str, Experiment], ...]
     tolerances: tuple
     solar: object
+    spectral: object
     fixed_profile: np.ndarray
     wall_s: float
 

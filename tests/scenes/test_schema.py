@@ -137,5 +137,5 @@ def test_solar_distance_from_the_date(preset):
     assert peri.sun.spectral_irradiance_w_m2_nm == pytest.approx(1.42 / peri.sun.au**2)
     with pytest.raises(SceneError, match="not both"):
         replace(preset, {"sun.date": "2026-01-03", "sun.distance_au": 1.0})
-    with pytest.raises(SceneError, match="sun.date"):
+    with pytest.raises(SceneError, match=r"sun\.date"):
         replace(preset, {"sun.date": "2026-13-03"})

@@ -1,0 +1,56 @@
+"""Benchmark: cost per frame of each added physical effect against the monochrome
+single-axis frame, measured in one run (the preset, its default spp, 64-frame batches).
+
+Usage: python benchmarks/effects.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from render.sweep import render_sweep
+from scenes.load import load_scene, replace
+
+N_FRAMES = 192
+
+
+def per_frame_s(scene, repeats: int = 3) -> tuple[float, float]:
+    """(setup + first sweep, best steady sweep) seconds per frame."""
+    angles = np.deg2rad(np.linspace(-1.0, 1.0, N_FRAMES))
+    t0 = time.perf_counter()
+    render_sweep(scene, angles)
+    first = (time.perf_counter() - t0) / N_FRAMES
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        render_sweep(scene, angles)
+        best = min(best, time.perf_counter() - t0)
+    return first, best / N_FRAMES
+
+
+def main() -> int:
+    base = load_scene()
+    cases = [
+        ("monochrome, one axis (baseline)", base),
+        ("two axes (both channels)", replace(base, {"ccd.channels": "xy"})),
+        ("band 450-1000 nm, 8 samples, same spp", replace(base, {"spectrum.kind": "band"})),
+        ("misaligned (lens and CCD tilted, decentred)", replace(base, {
+            "misalignment.lens_tilt_deg": 0.5, "misalignment.lens_decentre_um": 20.0,
+            "misalignment.ccd_tilt_deg": 1.0, "misalignment.ccd_rotation_deg": 2.0})),
+        ("solar distance from a date (perihelion)", replace(base, {"sun.date": "2026-01-03"})),
+    ]
+    rows = [(name, *per_frame_s(sc)) for name, sc in cases]
+    ref = rows[0][2]
+    print(f"effects benchmark: {N_FRAMES} frames at spp {base.render.spp}, 2-core machine "
+          "(render_sweep builds its tracer each time; the first sweep also compiles the kernels)")
+    print(f"{'effect':<46}{'first ms/frame':>16}{'steady ms/frame':>17}{'x baseline':>12}")
+    for name, first, steady in rows:
+        print(f"{name:<46}{1e3 * first:>16.2f}{1e3 * steady:>17.2f}{steady / ref:>12.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
