@@ -41,6 +41,7 @@ def main() -> int:
             "misalignment.lens_tilt_deg": 0.5, "misalignment.lens_decentre_um": 20.0,
             "misalignment.ccd_tilt_deg": 1.0, "misalignment.ccd_rotation_deg": 2.0})),
         ("solar distance from a date (perihelion)", replace(base, {"sun.date": "2026-01-03"})),
+        ("stray light: the lens's two-bounce ghost", replace(base, {"stray.lens_ghosts": True})),
     ]
     rows = [(name, *per_frame_s(sc)) for name, sc in cases]
     ref = rows[0][2]

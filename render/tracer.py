@@ -28,6 +28,9 @@ from scenes.schema import Scene
 RAY_STEP_MM = 1e-4
 #: Pixel-bin index of a path that does not reach the CCD (a sweep-independent literal).
 LOST = 2**32 - 1
+#: Face events of the image-forming path and of the lens's two-bounce ghost.
+DIRECT = (("front", "T"), ("back", "T"))
+GHOST = (("front", "T"), ("back", "R"), ("front", "R"), ("back", "T"))
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,7 @@ class TracerSetup:
     seed: int
     ccd_tilt_rad: float = 0.0
     ccd_rotation_rad: float = 0.0
+    lens_ghosts: bool = False
 
 
 def sobol_points(n: int, seed: int) -> np.ndarray:
@@ -94,7 +98,8 @@ class StripTracer:
             pitch_mm=scene.ccd.pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
             seed=scene.render.seed if seed is None else seed,
             ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),
-            ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)))
+            ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)),
+            lens_ghosts=scene.stray.lens_ghosts)
         self.bsdf = mi.load_dict({"type": "dielectric", "int_ior": self.setup.index,
                                   "ext_ior": 1.0})
         self.mesh = lens_mesh(self.setup.geom, self.bsdf)
@@ -148,9 +153,23 @@ class StripTracer:
         # power per unit length along y: L dOmega cos, times the aperture width
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
-        ray, transmittance, active = self._through_lens(ray)
-        weight *= transmittance
+        programs = [DIRECT] + ([GHOST] if s.lens_ghosts else [])
+        outs = []
+        for program in programs:
+            out, transmittance, active = self._through_lens(ray, program)
+            gidx = self._bin(out, f, active & (transmittance > 0))
+            outs.append((gidx, weight * transmittance))
+        dr.eval(*[x for pair in outs for x in pair])
+        gidx = np.concatenate([g_.numpy() for g_, _ in outs])
+        w = np.concatenate([w_.numpy() for _, w_ in outs])
+        return gidx, np.where(gidx != LOST, w, 0.0)
 
+    def _bin(self, ray, f, active):
+        """The pixel bin (frame * n_pixels + pixel) where a ray meets the CCD, or LOST."""
+        mi = mitsuba()
+        import drjit as dr
+
+        s = self.setup
         # onto the CCD: the plane through the origin turned by the tilt about y; the row's
         # coordinate along it, divided by cos(rotation about z) (the band is uniform along
         # y, so a row turned by phi samples it at x cos phi)
@@ -159,32 +178,37 @@ class StripTracer:
         x = ((ray.o.x + t * ray.d.x) * ct + (ray.o.z + t * ray.d.z) * st) \
             / float(np.cos(s.ccd_rotation_rad))
         pix = mi.Int32(dr.floor(x / s.pitch_mm + 0.5 * s.n_pixels))
-        active &= (pix >= 0) & (pix < s.n_pixels) & (ray.d.z < 0) & (weight > 0)
-        gidx = dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
-        dr.eval(gidx, weight)
-        return gidx.numpy(), np.where(active.numpy(), weight.numpy(), 0.0)
+        active &= (pix >= 0) & (pix < s.n_pixels) & (ray.d.z < 0)
+        return dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
 
 
-    def _through_lens(self, ray):
-        """Refract a ray through the curved, then the flat face (Fresnel-weighted).
+    def _through_lens(self, ray, program=None):
+        """Follow a ray through the lens's faces, one event per step of ``program``.
 
-        Returns the ray leaving the flat face, the transmittance of both faces, and
-        whether the ray went through them (it hit neither an edge nor a cap).
+        Each step names the face the ray must hit ("front" or "back") and the lobe of
+        the dielectric BSDF it takes there ("T" transmit or "R" reflect), weighted by its
+        Fresnel factor instead of a random choice. :data:`DIRECT` refracts through the
+        curved, then the flat face; :data:`GHOST` reflects at the flat face and again
+        at the curved one before leaving: the two-bounce ghost.
+
+        Returns the ray leaving the lens, the product of the Fresnel factors, and whether
+        the ray met the faces the program asks for (not an edge or a cap).
         """
         mi = mitsuba()
         g = self.setup.geom
-        ctx = mi.BSDFContext(mi.TransportMode.Importance, mi.BSDFFlags.DeltaTransmission)
-        prim_lo, prim_hi = 0, g.n_front
+        lobes = {"T": mi.BSDFFlags.DeltaTransmission, "R": mi.BSDFFlags.DeltaReflection}
+        faces = {"front": (0, g.n_front), "back": (g.n_front, g.n_front + 2)}
         active = mi.Bool(True)
         transmittance = mi.Float(1.0)
-        for _ in range(2):
+        for face, lobe in program or DIRECT:
+            ctx = mi.BSDFContext(mi.TransportMode.Importance, lobes[lobe])
+            lo, hi = faces[face]
             si = self.mi_scene.ray_intersect(ray, active)
-            active &= si.is_valid() & (si.prim_index >= prim_lo) & (si.prim_index < prim_hi)
+            active &= si.is_valid() & (si.prim_index >= lo) & (si.prim_index < hi)
             bs, w = self.bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
             d = si.to_world(bs.wo)
             transmittance *= w[0]
             ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
-            prim_lo, prim_hi = g.n_front, g.n_front + 2
         return ray, transmittance, active
 
     def focus_distance_mm(self, n_rays: int = 4001) -> float:

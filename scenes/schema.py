@@ -149,6 +149,16 @@ class Spectrum(_Frozen):
         return self
 
 
+class Stray(_Frozen):
+    """Light besides the image: off, the clean strip.
+
+    ``lens_ghosts``: the lens's two-bounce ghost (reflected at the flat face, then at the
+    curved face, then out), Fresnel-weighted like the image.
+    """
+
+    lens_ghosts: bool = False
+
+
 class Misalignment(_Frozen):
     """Assembly errors of the head (all zero: the nominal sensor).
 
@@ -254,6 +264,7 @@ class Scene(_Frozen):
     detector: Detector
     misalignment: Misalignment = Misalignment()
     spectrum: Spectrum = Spectrum()
+    stray: Stray = Stray()
 
     @computed_field
     @cached_property

@@ -128,6 +128,8 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                              S_CURVE_START_DEG + pixel_deg, 101,
                                              plan.s_curve_spp, seed + 4), band),
                               cache, "band-s-curve")
+    ghost_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
+                                           {"stray.lens_ghosts": True}), cache, "ghost-fixed")
     say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
     fine_irr, fine_angle = cached_render(
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
@@ -158,6 +160,8 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                        realizations=plan.realizations, include_physical=False)
     say("cases: method, fixed, invariance, asymmetry")
     method = cases.method_error(s_irr, s_angle)
+    ghost = tuple(cases.band_effect(fixed_irr, ghost_fixed, np.rad2deg(fixed_angle), method,
+                                    method, threshold_fraction=f) for f in (0.1, 0.0))
     spectral = cases.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
                                  method, cases.method_error(band_s, s_angle))
     fixed = cases.fixed_error(cal_irr, cal_angle, scene)
@@ -199,7 +203,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         scene=scene, plan_name="quick" if quick else "full", random=random_main,
         random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
         asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
-        tolerances=tol, solar=solar, spectral=spectral,
+        tolerances=tol, solar=solar, spectral=spectral, ghost=ghost,
         fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())

@@ -59,6 +59,7 @@ def narrative(r, m: dict) -> list:
     out += _tolerances(r)
     out += _solar(r)
     out += _band(r, px)
+    out += _ghost(r, px)
     out.append(Heading("Provenance"))
     s = r.scene
     out.append(Paragraph(
@@ -233,3 +234,18 @@ def _band(r, px) -> list:
                       "wavelength, against the monochrome render at 700.875 nm (arcsec)."),
             Table(("quantity", "band minus monochrome / monochrome -> band (\")"),
                   tuple(rows))]
+
+
+def _ghost(r, px) -> list:
+    g10, g0 = r.ghost
+    rows = tuple((f"{a:g}", _f(v * px), _f(w * px)) for a, v, w in zip(
+        g10.angle_deg, g10.centroid_shift_px, g0.centroid_shift_px, strict=True))
+    return [Heading("Stray light, rendered: the lens's ghost"),
+            Paragraph("Light reflected at the flat face and again at the curved face "
+                      "before it leaves (Fresnel-weighted, about R^2 = 0.2 % of the image, "
+                      "most of it spread beyond the array): how far it moves the centroid. "
+                      "The faint halo lies below a 10 % threshold, which removes it. The "
+                      "baffle's walls, the CCD window and Earth's albedo are not rendered "
+                      "yet; the analytic gradient above stands in."),
+            Table(("angle (deg)", "centroid shift, 10 % threshold (\")",
+                   "centroid shift, no threshold (\")"), rows)]

@@ -56,6 +56,7 @@ class Results:
     tolerances: tuple
     solar: object
     spectral: object
+    ghost: object
     fixed_profile: np.ndarray
     wall_s: float
 
