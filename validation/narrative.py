@@ -34,7 +34,8 @@ def narrative(r, m: dict) -> list:
         f"3 sigma of 1.2\" and a sigma of 0.4\": that fits delta read as a *maximum* "
         f"fluctuation (about 3 sigma), which makes sigma {_f(m['centroid_sigma_arcsec'] / 3)}\""
         f" here. Both readings are in the table; the preset's detector follows the 1-sigma "
-        f"reading (shot noise 1 % of the peak), and its calibrated 3 sigma "
+        f"reading (its noise at the peak is {100 * _mean_delta(r):.2f} % of the peak above "
+        f"the threshold), and its calibrated 3 sigma "
         f"({_f(m['calibrated_3sigma_arcsec'])}\") is "
         f"{m['calibrated_3sigma_arcsec'] / 1.2:.1f} times the paper's 1.2\"."))
     s_pp = m["s_curve_pp_arcsec"]
@@ -45,9 +46,10 @@ def narrative(r, m: dict) -> list:
         f"{m['central_field_deg']} deg {_f(m['calibrated_max_error_central_arcsec'])}\". "
         f"Three things stop the preset at 2\": the kink where the image starts to leave "
         f"the array (a 5' segment straddling it cannot follow it), the random error of the "
-        f"1-sigma reading of delta, and the fixed pattern of a 10 % PRNU; what remains "
-        f"besides is the one-pixel S-curve of the 10 % threshold ({_f(s_pp)}\" peak to "
-        f"peak), which 5' segments (5.2 px) cannot follow either. The detector variants in "
+        f"1-sigma reading of delta, and the fixed pattern of a "
+        f"{100 * r.scene.detector.prnu_sigma:g} % PRNU; what remains besides is the "
+        f"one-pixel S-curve of the 10 % threshold ({_f(s_pp)}\" peak to peak), which 5' "
+        f"segments ({300 / px:.1f} px) cannot follow either. The detector variants in "
         f"the experiment's section separate these. Subdivision (pixel / random 3 sigma): "
         f"{_f(m['subdivision'])} points per pixel (paper: 30)."))
     out += _random(r, m, px)
@@ -71,6 +73,11 @@ def narrative(r, m: dict) -> list:
         f"{s.detector.adc_bits}-bit ADC. Plan `{r.plan_name}`; wall time "
         f"{m['wall_time_s']:.1f} s."))
     return out
+
+
+def _mean_delta(r) -> float:
+    """The preset detector's mean sigma / A_m over the fixed angles."""
+    return float(np.mean([p.delta for p in r.random if p.model == "physical"]))
 
 
 def _random(r, m, px) -> list:
@@ -212,9 +219,11 @@ def _solar(r) -> list:
     s = r.solar
     rows = tuple((label, _f(au, 6), _f(c), _f(w)) for label, au, c, w in zip(
         s.label, s.au, s.max_central_arcsec, s.max_arcsec, strict=True))
+    change = 100 * max(abs(1 / au - 1) for au in s.au)
     return [Heading("Solar distance"),
             Paragraph("The calibration made at 1 AU, applied to noise-free sweeps at the "
-                      "year's extremes (the disc 1.7 % larger or smaller): errors in arcsec. "
+                      f"year's extremes (the disc up to {change:.1f} % larger or smaller): "
+                      "errors in arcsec. "
                       "The centroid of a whole image ignores the symmetric change; the "
                       "truncated centroid does not."),
             Table(("distance", "AU", f"max error within +-{s.central_deg:g} deg",
@@ -227,23 +236,28 @@ def _band(r, px) -> list:
         b.angle_deg, b.centroid_shift_px, strict=True)]
     rows += [(f"S-curve peak to peak at {100 * t:g} %", f"{_f(m * px)} -> {_f(w * px)}")
              for t, m, w in zip(b.thresholds, b.mono_pp_px, b.band_pp_px, strict=True)]
+    sp = r.scene.spectrum
     return [Heading("Band against monochrome rendering"),
-            Paragraph("450-1000 nm in 8 samples (N-BK7 dispersion, Neckel & Labs limb "
-                      "darkening per wavelength, a 5772 K blackbody Sun times a silicon "
-                      "CCD's quantum efficiency), the CCD focused at the reference "
-                      "wavelength, against the monochrome render at 700.875 nm (arcsec)."),
+            Paragraph(f"{sp.start_nm:g}-{sp.stop_nm:g} nm in {sp.samples} samples (N-BK7 "
+                      "dispersion, Neckel & Labs limb darkening per wavelength, a 5772 K "
+                      "blackbody Sun times a silicon CCD's quantum efficiency), the CCD "
+                      "focused at the reference wavelength, against the monochrome render "
+                      f"at {r.scene.sun.wavelength_nm:g} nm (arcsec)."),
             Table(("quantity", "band minus monochrome / monochrome -> band (\")"),
                   tuple(rows))]
 
 
 def _ghost(r, px) -> list:
     g10, g0 = r.ghost
+    n = r.scene.lens.index_at(r.scene.sun.wavelength_nm)
+    r2 = ((n - 1) / (n + 1)) ** 4
     rows = tuple((f"{a:g}", _f(v * px), _f(w * px)) for a, v, w in zip(
         g10.angle_deg, g10.centroid_shift_px, g0.centroid_shift_px, strict=True))
     return [Heading("Stray light, rendered: the lens's ghost"),
             Paragraph("Light reflected at the flat face and again at the curved face "
-                      "before it leaves (Fresnel-weighted, about R^2 = 0.2 % of the image, "
-                      "most of it spread beyond the array): how far it moves the centroid. "
+                      f"before it leaves (Fresnel-weighted, about R^2 = {100 * r2:.2f} % of "
+                      "the image at normal incidence, most of it spread beyond the array): "
+                      "how far it moves the centroid. "
                       "The faint halo lies below a 10 % threshold, which removes it. The "
                       "baffle's walls, the CCD window and Earth's albedo are not rendered "
                       "yet; the analytic gradient above stands in."),
