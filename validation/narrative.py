@@ -34,8 +34,8 @@ def narrative(r, m: dict) -> list:
         f"3 sigma of 1.2\" and a sigma of 0.4\": that fits delta read as a *maximum* "
         f"fluctuation (about 3 sigma), which makes sigma {_f(m['centroid_sigma_arcsec'] / 3)}\""
         f" here. Both readings are in the table; the preset's detector follows the 1-sigma "
-        f"reading (its noise at the peak is {100 * _mean_delta(r):.2f} % of the peak above "
-        f"the threshold), and its calibrated 3 sigma "
+        f"reading (its noise, rms over the image, is {100 * _mean_delta(r):.2f} % of the "
+        f"peak above the threshold), and its calibrated 3 sigma "
         f"({_f(m['calibrated_3sigma_arcsec'])}\") is "
         f"{m['calibrated_3sigma_arcsec'] / 1.2:.1f} times the paper's 1.2\"."))
     s_pp = m["s_curve_pp_arcsec"]
