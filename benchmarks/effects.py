@@ -42,6 +42,8 @@ def main() -> int:
             "misalignment.ccd_tilt_deg": 1.0, "misalignment.ccd_rotation_deg": 2.0})),
         ("solar distance from a date (perihelion)", replace(base, {"sun.date": "2026-01-03"})),
         ("stray light: the lens's two-bounce ghost", replace(base, {"stray.lens_ghosts": True})),
+        ("CCD window and its two ghosts", replace(base, {"stray.ccd_window": True,
+                                                         "stray.window_ghosts": True})),
     ]
     rows = [(name, *per_frame_s(sc)) for name, sc in cases]
     ref = rows[0][2]

@@ -132,12 +132,54 @@ def _wind_outwards(pos, nrm, tri):
     return np.where(inward[:, None], tri[:, ::-1], tri)
 
 
-def lens_mesh(geom: LensGeometry, bsdf):
-    """A ``mitsuba.Mesh`` of the lens carrying ``bsdf`` (a dielectric)."""
+@dataclass(frozen=True)
+class WindowGeometry:
+    """The CCD's cover plate (mm): a box over the array, faces z = gap and gap + t.
+
+    Its triangles follow the lens's in the same mesh: top face first (2), bottom (2),
+    then the four sides.
+    """
+
+    width_mm: float
+    length_mm: float
+    gap_mm: float
+    thickness_mm: float
+
+    @property
+    def top_z_mm(self) -> float:
+        return self.gap_mm + self.thickness_mm
+
+
+def window_arrays(w: WindowGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, normals, triangles of the plate: each face its own vertices and normal."""
+    x, y, z0, z1 = w.width_mm / 2, w.length_mm / 2, w.gap_mm, w.top_z_mm
+    faces = [  # (corner points, outward normal)
+        ([(-x, -y, z1), (x, -y, z1), (x, y, z1), (-x, y, z1)], (0, 0, 1)),
+        ([(-x, -y, z0), (x, -y, z0), (x, y, z0), (-x, y, z0)], (0, 0, -1)),
+        ([(-x, -y, z0), (-x, y, z0), (-x, y, z1), (-x, -y, z1)], (-1, 0, 0)),
+        ([(x, -y, z0), (x, y, z0), (x, y, z1), (x, -y, z1)], (1, 0, 0)),
+        ([(-x, -y, z0), (x, -y, z0), (x, -y, z1), (-x, -y, z1)], (0, -1, 0)),
+        ([(-x, y, z0), (x, y, z0), (x, y, z1), (-x, y, z1)], (0, 1, 0)),
+    ]
+    pos = np.array([p for corners, _ in faces for p in corners], dtype=float)
+    nrm = np.array([n for corners, n in faces for _ in corners], dtype=float)
+    tri = np.array([[4 * k, 4 * k + 1, 4 * k + 2] for k in range(6)]
+                   + [[4 * k, 4 * k + 2, 4 * k + 3] for k in range(6)])
+    order = np.argsort(np.r_[np.arange(6), np.arange(6)], kind="stable")
+    tri = _wind_outwards(pos, nrm, tri[order])
+    return pos, nrm, tri.astype(np.uint32)
+
+
+def lens_mesh(geom: LensGeometry, bsdf, window: WindowGeometry | None = None):
+    """A ``mitsuba.Mesh`` of the lens (and the CCD window) carrying ``bsdf``."""
     mi = mitsuba()
     import drjit as dr
 
     pos, nrm, tri = lens_arrays(geom)
+    if window is not None:
+        wp, wn, wt = window_arrays(window)
+        tri = np.concatenate([tri, wt + len(pos)]).astype(np.uint32)
+        pos, nrm = np.concatenate([pos, wp]), np.concatenate([nrm, wn])
     props = mi.Properties()
     props["bsdf"] = bsdf
     mesh = mi.Mesh("lens", len(pos), len(tri), props=props, has_vertex_normals=True)

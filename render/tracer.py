@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from render.lens import LensGeometry, lens_geometry, lens_mesh
+from render.lens import LensGeometry, WindowGeometry, lens_arrays, lens_geometry, lens_mesh
 from render.sun import DiscModel, disc_model, sample_disc, sun_frames
 from render.variant import mitsuba
 from scenes.schema import Scene
@@ -28,9 +28,24 @@ from scenes.schema import Scene
 RAY_STEP_MM = 1e-4
 #: Pixel-bin index of a path that does not reach the CCD (a sweep-independent literal).
 LOST = 2**32 - 1
-#: Face events of the image-forming path and of the lens's two-bounce ghost.
+#: Face events of the image-forming path and of the lens's two-bounce ghost; with a CCD
+#: window, the plate's faces, and the two ghosts the CCD's reflection makes with it.
 DIRECT = (("front", "T"), ("back", "T"))
 GHOST = (("front", "T"), ("back", "R"), ("front", "R"), ("back", "T"))
+THROUGH_WINDOW = (("wtop", "T"), ("wbot", "T"))
+WINDOW_GHOSTS = ((("ccd", "R"), ("wbot", "R")),
+                 (("ccd", "R"), ("wbot", "T"), ("wtop", "R"), ("wbot", "T")))
+
+
+def _programs(stray) -> list[tuple]:
+    """The face programs a scene's stray-light settings ask for; the image's first."""
+    window = THROUGH_WINDOW if stray.ccd_window else ()
+    programs = [DIRECT + window]
+    if stray.lens_ghosts:
+        programs.append(GHOST + window)
+    if stray.window_ghosts:
+        programs += [DIRECT + window + ghost for ghost in WINDOW_GHOSTS]
+    return programs
 
 
 @dataclass(frozen=True)
@@ -47,6 +62,7 @@ class TracerSetup:
     ccd_tilt_rad: float = 0.0
     ccd_rotation_rad: float = 0.0
     lens_ghosts: bool = False
+    ccd_reflectance: float = 0.0
 
 
 def sobol_points(n: int, seed: int) -> np.ndarray:
@@ -99,10 +115,17 @@ class StripTracer:
             seed=scene.render.seed if seed is None else seed,
             ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),
             ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)),
-            lens_ghosts=scene.stray.lens_ghosts)
+            lens_ghosts=scene.stray.lens_ghosts, ccd_reflectance=scene.stray.ccd_reflectance)
         self.bsdf = mi.load_dict({"type": "dielectric", "int_ior": self.setup.index,
                                   "ext_ior": 1.0})
-        self.mesh = lens_mesh(self.setup.geom, self.bsdf)
+        stray = scene.stray
+        self.window = WindowGeometry(
+            width_mm=scene.ccd.n_pixels * self.setup.pitch_mm + 4.0,
+            length_mm=scene.lens.length_mm, gap_mm=stray.window_gap_mm,
+            thickness_mm=stray.window_thickness_mm) if stray.ccd_window else None
+        self.n_lens_prims = len(lens_arrays(self.setup.geom)[2])
+        self.programs = _programs(stray)
+        self.mesh = lens_mesh(self.setup.geom, self.bsdf, self.window)
         self.mi_scene = mi.load_dict({"type": "scene", "lens": self.mesh})
         self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
                                               self.setup.seed).ravel())
@@ -153,9 +176,8 @@ class StripTracer:
         # power per unit length along y: L dOmega cos, times the aperture width
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
-        programs = [DIRECT] + ([GHOST] if s.lens_ghosts else [])
         outs = []
-        for program in programs:
+        for program in self.programs:
             out, transmittance, active = self._through_lens(ray, program)
             gidx = self._bin(out, f, active & (transmittance > 0))
             outs.append((gidx, weight * transmittance))
@@ -195,12 +217,24 @@ class StripTracer:
         the ray met the faces the program asks for (not an edge or a cap).
         """
         mi = mitsuba()
-        g = self.setup.geom
+        import drjit as dr
+
+        g, s = self.setup.geom, self.setup
         lobes = {"T": mi.BSDFFlags.DeltaTransmission, "R": mi.BSDFFlags.DeltaReflection}
-        faces = {"front": (0, g.n_front), "back": (g.n_front, g.n_front + 2)}
+        n = self.n_lens_prims
+        faces = {"front": (0, g.n_front), "back": (g.n_front, g.n_front + 2),
+                 "wtop": (n, n + 2), "wbot": (n + 2, n + 4)}
         active = mi.Bool(True)
         transmittance = mi.Float(1.0)
-        for face, lobe in program or DIRECT:
+        for face, lobe in program or self.programs[0]:
+            if face == "ccd":       # specular reflection off the CCD's (tilted) surface
+                ct, st = float(np.cos(s.ccd_tilt_rad)), float(np.sin(s.ccd_tilt_rad))
+                normal = mi.Vector3f(-st, 0.0, ct)
+                t = -dr.dot(ray.o, normal) / dr.dot(ray.d, normal)
+                d = ray.d - normal * (2 * dr.dot(ray.d, normal))
+                transmittance *= s.ccd_reflectance
+                ray = mi.Ray3f(ray.o + ray.d * t + d * RAY_STEP_MM, d)
+                continue
             ctx = mi.BSDFContext(mi.TransportMode.Importance, lobes[lobe])
             lo, hi = faces[face]
             si = self.mi_scene.ray_intersect(ray, active)

@@ -150,13 +150,28 @@ class Spectrum(_Frozen):
 
 
 class Stray(_Frozen):
-    """Light besides the image: off, the clean strip.
+    """Light besides the image, and the CCD's cover window: off, the clean strip.
 
     ``lens_ghosts``: the lens's two-bounce ghost (reflected at the flat face, then at the
-    curved face, then out), Fresnel-weighted like the image.
+    curved face, then out), Fresnel-weighted like the image. ``ccd_window``: an N-BK7
+    cover plate above the CCD (the image goes through it; the CCD moves back by its
+    focal shift t (1 - 1/n)). ``window_ghosts``: light reflected by the CCD's surface
+    (specular reflectance ``ccd_reflectance``; bare silicon is ~0.33 in the red) and sent
+    back down by the window's lower or upper face.
     """
 
     lens_ghosts: bool = False
+    ccd_window: bool = False
+    window_thickness_mm: float = Field(0.7, gt=0, le=5)
+    window_gap_mm: float = Field(0.5, gt=0, le=10, description="CCD surface to the plate")
+    window_ghosts: bool = False
+    ccd_reflectance: float = Field(0.3, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _window(self) -> Stray:
+        if self.window_ghosts and not self.ccd_window:
+            raise ValueError("stray.window_ghosts: needs stray.ccd_window = true")
+        return self
 
 
 class Misalignment(_Frozen):
@@ -281,6 +296,9 @@ class Scene(_Frozen):
             d = optics.best_focus_distance_mm(r, t, self.lens.aperture_mm, n)
         else:
             d = optics.paraxial_back_focal_distance_mm(r / (n - 1), t, n)
+        if self.stray.ccd_window:  # a plate of thickness t_w pushes the focus back
+            n_w = self.lens.index_at(self.ccd.focus_wavelength_nm or self.sun.wavelength_nm)
+            d += self.stray.window_thickness_mm * (1 - 1 / n_w)
         return d + self.ccd.defocus_um * 1e-3
 
     @computed_field

@@ -130,6 +130,12 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                               cache, "band-s-curve")
     ghost_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
                                            {"stray.lens_ghosts": True}), cache, "ghost-fixed")
+    window = {"stray.ccd_window": True}
+    window_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
+                                            window), cache, "window-fixed")
+    window_ghost_fixed, _ = cached_render(
+        replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
+                window | {"stray.window_ghosts": True}), cache, "window-ghost-fixed")
     say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
     fine_irr, fine_angle = cached_render(
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
@@ -160,8 +166,11 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                        realizations=plan.realizations, include_physical=False)
     say("cases: method, fixed, invariance, asymmetry")
     method = cases.method_error(s_irr, s_angle)
-    ghost = tuple(cases.band_effect(fixed_irr, ghost_fixed, np.rad2deg(fixed_angle), method,
-                                    method, threshold_fraction=f) for f in (0.1, 0.0))
+    ghost = tuple(cases.band_effect(base, with_light, np.rad2deg(fixed_angle), method, method,
+                                    threshold_fraction=f)
+                  for base, with_light in ((fixed_irr, ghost_fixed),
+                                           (window_fixed, window_ghost_fixed))
+                  for f in (0.1, 0.0))
     spectral = cases.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
                                  method, cases.method_error(band_s, s_angle))
     fixed = cases.fixed_error(cal_irr, cal_angle, scene)

@@ -248,18 +248,23 @@ def _band(r, px) -> list:
 
 
 def _ghost(r, px) -> list:
-    g10, g0 = r.ghost
+    lens10, lens0, win10, win0 = r.ghost
     n = r.scene.lens.index_at(r.scene.sun.wavelength_nm)
     r2 = ((n - 1) / (n + 1)) ** 4
-    rows = tuple((f"{a:g}", _f(v * px), _f(w * px)) for a, v, w in zip(
-        g10.angle_deg, g10.centroid_shift_px, g0.centroid_shift_px, strict=True))
-    return [Heading("Stray light, rendered: the lens's ghost"),
-            Paragraph("Light reflected at the flat face and again at the curved face "
-                      f"before it leaves (Fresnel-weighted, about R^2 = {100 * r2:.2f} % of "
-                      "the image at normal incidence, most of it spread beyond the array): "
-                      "how far it moves the centroid. "
-                      "The faint halo lies below a 10 % threshold, which removes it. The "
-                      "baffle's walls, the CCD window and Earth's albedo are not rendered "
-                      "yet; the analytic gradient above stands in."),
-            Table(("angle (deg)", "centroid shift, 10 % threshold (\")",
-                   "centroid shift, no threshold (\")"), rows)]
+    st = r.scene.stray
+    rows = tuple((f"{a:g}", *(_f(c.centroid_shift_px[k] * px) for c in (lens10, lens0, win10,
+                                                                         win0)))
+                 for k, a in enumerate(lens10.angle_deg))
+    return [Heading("Stray light, rendered: ghosts"),
+            Paragraph("The lens's ghost: light reflected at the flat face and again at the "
+                      f"curved face before it leaves (about R^2 = {100 * r2:.2f} % of the "
+                      "image at normal incidence, most of it spread beyond the array). The "
+                      f"window's ghosts: an N-BK7 cover plate {st.window_thickness_mm:g} mm "
+                      f"thick, {st.window_gap_mm:g} mm above a CCD of specular reflectance "
+                      f"{st.ccd_reflectance:g}; the CCD's reflection comes back from the "
+                      "plate's lower or upper face, displaced along the chief ray, and bright "
+                      "enough to pass a 10 % threshold. Centroid shifts in arcsec, against "
+                      "the same render without the ghosts. The baffle's walls and Earth's "
+                      "albedo are not rendered yet; the analytic gradient above stands in."),
+            Table(("angle (deg)", "lens ghost, 10 %", "lens ghost, no threshold",
+                   "window ghosts, 10 %", "window ghosts, no threshold"), rows)]
