@@ -130,6 +130,16 @@ def threshold_centroid(strips: np.ndarray, *, threshold: float | None = None,
     return Estimate(pos.reshape(shape), flag.reshape(shape))
 
 
+def _starting_point(strips: np.ndarray, threshold_fraction: float, saturated):
+    """The thresholded centroid (its flags) and a start x (..., 1): the array's centre
+    where there is no Sun, for the iterative estimators."""
+    start = threshold_centroid(strips, threshold_fraction=threshold_fraction,
+                               saturated=saturated)
+    n = strips.shape[-1]
+    x = np.where(np.isnan(start.position_px), (n - 1) / 2, start.position_px)[..., None]
+    return start, x
+
+
 def edge_position(strips: np.ndarray, *, threshold: float | None = None,
                   threshold_fraction: float | None = None, midpoint: bool = False,
                   saturated: np.ndarray | None = None) -> Estimate:
@@ -180,9 +190,7 @@ def windowed_centroid(strips: np.ndarray, *, half_width_px: float, iterations: i
     """
     strips = np.asarray(strips, dtype=np.float64)
     n = strips.shape[-1]
-    start = threshold_centroid(strips, threshold_fraction=threshold_fraction,
-                               saturated=saturated)
-    x = np.where(np.isnan(start.position_px), (n - 1) / 2, start.position_px)[..., None]
+    start, x = _starting_point(strips, threshold_fraction, saturated)
     i = np.arange(n, dtype=np.float64)
     if background is None:
         outside = np.abs(i - x) > half_width_px + 1
@@ -301,9 +309,7 @@ def template_fit(strips: np.ndarray, template: Template, *, iterations: int = 8,
     """
     strips = np.asarray(strips, dtype=np.float64)
     n = strips.shape[-1]
-    start = threshold_centroid(strips, threshold_fraction=threshold_fraction,
-                               saturated=saturated)
-    x = np.where(np.isnan(start.position_px), (n - 1) / 2, start.position_px)[..., None]
+    start, x = _starting_point(strips, threshold_fraction, saturated)
     i = np.arange(n, dtype=np.float64)
     for _ in range(iterations):
         t, d = template(i - x)

@@ -260,7 +260,8 @@ class Asymmetry:
     truncation : (angle_deg, error_px) near the field's ends, against the central-field line
     gradient : (slope as a fraction of the peak per 150 px, shift_px)
     sunspot : (area fraction of the disc, shift_px), spot at half the radius, fully dark
-    lens : (angle_deg, centroid at 0 % minus at 50 % threshold, px)
+    lens : (angle_deg, centroid at 0 % minus at 50 % threshold, px), averaged over one
+        pixel of image motion to remove the thresholds' S-curves
     """
 
     truncation: tuple[np.ndarray, np.ndarray]
@@ -317,9 +318,17 @@ def asymmetry(sweep: np.ndarray, sweep_angle_rad: np.ndarray, strip: np.ndarray,
         spots.append(threshold_centroid((strip - dip)[None],
                                         threshold_fraction=threshold_fraction).position_px[0])
 
+    # lens asymmetry: a symmetric image has the same centroid at every threshold; the
+    # difference also carries the thresholds' one-pixel S-curves, so it is averaged over
+    # one pixel of image motion
     zero = threshold_centroid(sweep, threshold=0.0).position_px
     half = threshold_centroid(sweep, threshold_fraction=0.5).position_px
-    lens = (np.rad2deg(sweep_angle_rad[central]), (zero - half)[central])
+    step_px = abs(b) * np.median(np.abs(np.diff(t)))
+    window = max(1, int(round(1.0 / step_px))) if step_px > 0 else 1
+    diff = (zero - half)[central]
+    smooth = np.convolve(diff, np.ones(window) / window, mode="valid")
+    angles_c = np.rad2deg(sweep_angle_rad[central])
+    lens = (np.convolve(angles_c, np.ones(window) / window, mode="valid"), smooth)
     return Asymmetry(truncation, (grads, np.asarray(shifted) - base),
                      (np.asarray(spot_fractions), np.asarray(spots) - base), lens)
 

@@ -21,15 +21,20 @@ def _normal_transmittance(scene):
     return (1 - ((n - 1) / (n + 1)) ** 2) ** 2
 
 
-def test_near_ideal_lens_matches_closed_form_projection(preset):
-    scene = replace(preset, {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0})
-    strip = StripTracer(scene, spp=512).render(np.zeros(1), np.arange(1))[0]
+def _closed_form(scene):
+    """The limb-darkened disc's projection behind an ideal lens, averaged over pixels."""
     disc = disc_model(scene)
-    ref = ideal_lens_strip(
+    return ideal_lens_strip(
         n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3,
         focal_length_mm=scene.lens.focal_length_mm, aperture_mm=scene.lens.aperture_mm,
         transmittance=_normal_transmittance(scene), central_radiance=disc.central_radiance,
         semidiameter_rad=disc.semidiameter_rad, coeffs=disc.limb_coefficients)
+
+
+def test_near_ideal_lens_matches_closed_form_projection(preset):
+    scene = replace(preset, {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0})
+    strip = StripTracer(scene, spp=512).render(np.zeros(1), np.arange(1))[0]
+    ref = _closed_form(scene)
     assert np.abs(strip - ref).max() <= 0.01 * ref.max()
     assert (ref > 0).sum() >= 33  # the band covers the "thirty-odd" pixels
 
@@ -39,12 +44,7 @@ def test_other_limb_laws_match_closed_form(preset, law):
     scene = replace(preset, {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0,
                              "sun.limb_darkening": law})
     strip = StripTracer(scene, spp=256).render(np.zeros(1), np.arange(1))[0]
-    disc = disc_model(scene)
-    ref = ideal_lens_strip(
-        n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3,
-        focal_length_mm=scene.lens.focal_length_mm, aperture_mm=scene.lens.aperture_mm,
-        transmittance=_normal_transmittance(scene), central_radiance=disc.central_radiance,
-        semidiameter_rad=disc.semidiameter_rad, coeffs=disc.limb_coefficients)
+    ref = _closed_form(scene)
     assert np.abs(strip - ref).max() <= 0.01 * ref.max()
 
 
