@@ -24,6 +24,7 @@ bench: setup
 	$(BIN)/python benchmarks/expose.py
 	$(BIN)/python benchmarks/centroid.py
 	$(BIN)/python benchmarks/reproduce.py
+	$(BIN)/python benchmarks/trade.py
 
 lint: setup
 	$(BIN)/ruff check .

@@ -422,6 +422,53 @@ def coupling(run_dir: Annotated[Path, typer.Argument(help="a two-axis render (ch
     out_console.print(f"wrote {run_dir / 'coupling.json'}, {run_dir / 'coupling.png'}")
 
 
+@app.command()
+@_guarded
+def trade(
+    study: Annotated[Path, typer.Argument(help="study TOML file (base scene, [vary], ...)")],
+    out: Annotated[Path, typer.Option("--out", help="study directory to write")],
+    fidelity: Annotated[str, typer.Option(
+        help="analytic (closed-form, ideal lens), render (Mitsuba) or both")] = "analytic",
+    workers: Annotated[int, typer.Option(help="local Dask worker processes")] = 2,
+    scheduler: Annotated[str | None, typer.Option(
+        help="run on an existing Dask cluster, tcp://HOST:PORT")] = None,
+):
+    """A trade study: every point's figures, OUT/results.csv (.parquet) and OUT/report.md."""
+    from sunstrip.trade_job import ClusterError, run_trade
+    from validation.trade_schema import plan_study
+
+    choices = {"analytic": ("analytic",), "render": ("render",),
+               "both": ("analytic", "render")}
+    if fidelity not in choices:
+        raise UsageError(f"--fidelity: {fidelity!r} is not analytic, render or both")
+    if workers < 1:
+        raise UsageError(f"--workers: {workers} must be >= 1")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise UsageError(f"--scheduler: {scheduler!r} is not tcp://HOST:PORT")
+    plan_study(study)  # a bad study fails here, with one line, before any work
+    with _progress() as bar:
+        task = bar.add_task(f"trade {study.name}", total=None)
+
+        def start(total: int, cached: int) -> None:
+            bar.update(task, total=total, completed=cached)
+
+        def done(_hash: str, ok: bool) -> None:
+            bar.advance(task)
+
+        try:
+            run = run_trade(study, out, fidelities=choices[fidelity], workers=workers,
+                            scheduler=scheduler, on_start=start, on_done=done)
+        except ClusterError as exc:
+            raise UsageError(str(exc)) from None
+    for h, reason in run.failed:
+        console.print(f"[yellow]point {h[:12]} failed:[/] {escape(reason)}", highlight=False)
+    console.print(f"wrote {out / 'results.csv'}, results.parquet, report.md: "
+                  f"{len(run.rows)} rows, {len(run.computed)} computed, "
+                  f"{len(run.cached)} cached, {len(run.failed)} failed, {run.wall_s:.1f} s")
+    if run.failed:
+        raise typer.Exit(1)
+
+
 def main() -> None:  # pragma: no cover - entry point
     app()
 

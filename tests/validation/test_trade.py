@@ -1,0 +1,158 @@
+"""Trade studies, the pure parts: study files, the grid, hashes, the analytic strips, a point."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from centroid.registry import EstimatorSpec
+from scenes import sun as sunlib
+from scenes.load import load_scene, replace
+from validation.profile import centroid_px, ideal_lens_strip
+from validation.trade import FIGURES, analytic_strips, evaluate_point, fresnel_transmittance
+from validation.trade_report import pareto_front
+from validation.trade_schema import Settings, StudyError, plan_study, point_hash
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = Settings(sweep_count=61, fixed_spp=1, s_curve_spp=1, sweep_spp=1, realizations=40)
+
+
+def _study(tmp_path, text: str) -> Path:
+    path = tmp_path / "study.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 0.37, -1.1])
+def test_analytic_strips_are_the_exact_pixel_average_of_the_ideal_lens(angle_deg):
+    scene = load_scene()
+    angle = math.radians(angle_deg)
+    radius = sunlib.semidiameter_rad(scene.sun.au)
+    coeffs = scene.sun.limb_coefficients
+    ref = ideal_lens_strip(
+        n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3,
+        focal_length_mm=scene.lens.focal_length_mm, aperture_mm=scene.lens.aperture_mm,
+        transmittance=fresnel_transmittance(scene),
+        central_radiance=sunlib.central_radiance(scene.sun.spectral_irradiance_w_m2_nm,
+                                                 radius, coeffs),
+        semidiameter_rad=radius, coeffs=coeffs, subsamples=4096,
+        image_centre_mm=scene.lens.focal_length_mm * math.tan(angle))
+    strip = analytic_strips(scene, np.array([angle]))[0]
+    assert np.abs(strip - ref).max() <= 1e-5 * ref.max()
+
+
+def test_analytic_band_power_is_the_transmitted_sunlight():
+    scene = load_scene()
+    strip = analytic_strips(scene, np.zeros(1))[0]
+    power = strip.sum() * scene.ccd.pitch_um * 1e-3
+    incident = scene.sun.spectral_irradiance_w_m2_nm * scene.lens.aperture_mm
+    assert power / incident == pytest.approx(fresnel_transmittance(scene), rel=1e-4)
+    assert centroid_px(strip[None])[0] == pytest.approx((scene.ccd.n_pixels - 1) / 2, abs=1e-6)
+
+
+def test_product_and_zip_grids(tmp_path):
+    plan = plan_study(_study(tmp_path, """
+[vary]
+"ccd.pitch_um" = [13.5, 27.0]
+lens.focal_length_mm = [80.0, 96.43, 120.0]
+"estimator.name" = ["centroid", "windowed"]
+"""))
+    assert len(plan.points) == 12
+    assert plan.keys == ("ccd.pitch_um", "lens.focal_length_mm", "estimator.name")
+    p = plan.points[-1]
+    assert (p.scene.ccd.pitch_um, p.scene.lens.focal_length_mm, p.spec.name) \
+        == (27.0, 120.0, "windowed")
+    assert plan.base_design.scene == load_scene()
+    zipped = plan_study(_study(tmp_path, """
+combine = "zip"
+[fixed]
+"detector.noise_model" = "paper"
+[vary]
+"detector.paper_delta" = [0.005, 0.02]
+"estimator.threshold_fraction" = [0.2, 0.3]
+"""))
+    assert [(p.scene.detector.paper_delta, p.spec.threshold_fraction) for p in zipped.points] \
+        == [(0.005, 0.2), (0.02, 0.3)]
+    assert all(p.scene.detector.noise_model == "paper" for p in zipped.points)
+
+
+@pytest.mark.parametrize("name", ["pitch_focal", "noise_threshold"])
+def test_shipped_studies_plan(name):
+    plan = plan_study(ROOT / "scenes" / "trades" / f"{name}.toml")
+    assert len(plan.points) == {"pitch_focal": 20, "noise_threshold": 48}[name]
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ('[vary]\n"ccd.pitch_mm" = [1.0]', "vary.ccd.pitch_mm: unknown key"),
+    ('[vary]\n"optics.f" = [1.0]', "vary.optics.f: unknown key"),
+    ('[vary]\n"estimator.colour" = ["red"]', "vary.estimator.colour: unknown key"),
+    ('[vary]\n"ccd" = [1]', "vary.ccd: a section"),
+    ('[vary]\n"render.spp" = [4]', "vary.render.spp: cannot be varied"),
+    ('[vary]\n"detector.prnu_sigma" = [0.1, 0.9]', "detector.prnu_sigma"),
+    ('[vary]\n"estimator.threshold_fraction" = [0.1, 1.5]', "threshold_fraction: 1.5"),
+    ('[vary]\n"estimator.name" = ["template"]', "needs a noise-free reference"),
+    ('[vary]\n"ccd.pitch_um" = []', "vary.ccd.pitch_um: empty list"),
+    ("[vary]\n", "empty grid"),
+    ('combine = "zip"\n[vary]\n"ccd.pitch_um" = [1.0, 2.0]\n"ccd.n_pixels" = [100]',
+     "equal length"),
+    ('combine = "cross"\n[vary]\n"ccd.pitch_um" = [1.0]', "combine"),
+    ('colour = 1\n[vary]\n"ccd.pitch_um" = [1.0]', "colour: unknown key"),
+    ('[settings]\nsweep_count = 3\n[vary]\n"ccd.pitch_um" = [1.0]', "sweep_count"),
+])
+def test_bad_studies_are_refused_with_one_line(tmp_path, text, needle):
+    with pytest.raises(StudyError) as err:
+        plan_study(_study(tmp_path, text))
+    message = str(err.value)
+    assert needle in message and "\n" not in message
+
+
+def test_out_of_range_names_the_key_and_the_value(tmp_path):
+    with pytest.raises(StudyError, match=r"point 2 of 2.*prnu_sigma.*0\.9"):
+        plan_study(_study(tmp_path, '[vary]\n"detector.prnu_sigma" = [0.1, 0.9]'))
+
+
+def test_point_hash_follows_everything_that_changes_the_figures(tmp_path):
+    plan = plan_study(_study(tmp_path, '[vary]\n"estimator.threshold_fraction" = [0.1, 0.2]'))
+    a, b = plan.points
+    s = Settings()
+    assert point_hash(a, "analytic", s) == point_hash(a, "analytic", Settings())
+    assert point_hash(a, "analytic", s) == point_hash(plan.base_design, "analytic", s)
+    hashes = {point_hash(a, "analytic", s), point_hash(b, "analytic", s),
+              point_hash(a, "render", s), point_hash(a, "analytic", Settings(seed=1))}
+    assert len(hashes) == 4
+
+
+def test_analytic_point_figures_are_finite_and_repeatable():
+    scene = load_scene()
+    figs = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
+    assert tuple(figs) == FIGURES
+    assert figs == evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
+    assert figs["pixel_angle_arcsec"] == pytest.approx(57.75, abs=0.01)
+    assert figs["fov_deg"] == pytest.approx(2.406, abs=1e-3)
+    assert 30 <= figs["pixels_covered"] <= 35
+    assert figs["crlb_sigma_arcsec"] <= figs["centroid_sigma_arcsec"]
+    assert figs["centroid_sigma_arcsec"] == pytest.approx(figs["a6_sigma_arcsec"], rel=0.25)
+    assert 0 < figs["peak_fill"] < 1
+    assert all(math.isfinite(v) for v in figs.values())
+
+
+def test_a_longer_focal_length_narrows_the_field_and_the_pixel_angle():
+    scene = load_scene()
+    long = replace(scene, {"lens.focal_length_mm": 150.0})
+    a = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
+    b = evaluate_point(long, EstimatorSpec(), TINY, analytic_strips)
+    assert b["fov_deg"] < a["fov_deg"] and b["pixel_angle_arcsec"] < a["pixel_angle_arcsec"]
+    assert b["pixels_covered"] > a["pixels_covered"]
+
+
+def test_a_saturating_design_gives_nan_calibrated_figures_not_a_failure():
+    scene = replace(load_scene(), {"detector.attenuation_od": 4.0})
+    figs = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
+    assert figs["peak_fill"] > 1 and math.isnan(figs["calibrated_max_error_arcsec"])
+
+
+def test_pareto_front_keeps_the_undominated_points():
+    fov = np.array([1.0, 2.0, 2.0, 3.0, 1.5, np.nan])
+    err = np.array([1.0, 2.0, 3.0, 5.0, 4.0, 0.1])
+    assert pareto_front(fov, err).tolist() == [0, 1, 3]

@@ -1,0 +1,238 @@
+"""The trade study's report: each figure against each varied parameter, the Pareto front
+of calibrated error against field of view, and the analytic-against-render comparison.
+
+Rows are plain dicts (one per point and fidelity, as in ``results.csv``); figures are
+built with :class:`matplotlib.figure.Figure` and saved with :func:`validation.plots.save_figure`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from validation.plots import save_figure
+from validation.report import Heading, Image, Paragraph, Table, to_html, to_markdown
+from validation.summary import PAPER
+
+#: The figures plotted against each varied parameter: (key, label).
+PLOTTED = (
+    ("centroid_sigma_arcsec", "random sigma (paper noise) [\"]"),
+    ("crlb_sigma_arcsec", "Cramer-Rao bound [\"]"),
+    ("efficiency", "efficiency (CRLB / sigma)^2"),
+    ("budget_sigma_arcsec", "budget sigma (A6 / exact) [\"]"),
+    ("calibrated_3sigma_arcsec", "3 sigma after calibration [\"]"),
+    ("calibrated_max_error_arcsec", "calibrated max error, whole field [\"]"),
+    ("calibrated_max_error_central_arcsec", "calibrated max error, central field [\"]"),
+    ("s_curve_pp_arcsec", "S-curve peak to peak [\"]"),
+    ("subdivision", "subdivision (pixel / 3 sigma)"),
+    ("fov_deg", "field of view [deg]"),
+)
+COMPARED = ("pixels_covered", "centroid_sigma_arcsec", "crlb_sigma_arcsec",
+            "s_curve_pp_arcsec", "calibrated_max_error_arcsec",
+            "calibrated_max_error_central_arcsec", "subdivision")
+#: Relative difference under which analytic and render are said to agree.
+AGREE = 0.10
+STYLE = {"analytic": "--", "render": "-"}
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _is_numeric(values) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def parameter_figure(rows: list[dict], key: str, keys: tuple[str, ...]) -> Figure:
+    """Every plotted figure against ``key``: one curve per value of the other parameters."""
+    grid = [r for r in rows if r["role"] != "base design"]
+    values = sorted({r[key] for r in grid}, key=lambda v: (str(type(v)), v))
+    numeric = _is_numeric(values)
+    pos = {v: (float(v) if numeric else i) for i, v in enumerate(values)}
+    others = [k for k in keys if k != key]
+    series: dict[tuple, list[dict]] = defaultdict(list)
+    for r in grid:
+        series[(r["fidelity"], *(r[k] for k in others))].append(r)
+    fig = Figure(figsize=(15.0, 6.4), layout="constrained")
+    axes = fig.subplots(2, 5).ravel()
+    for ax, (fig_key, label) in zip(axes, PLOTTED, strict=True):
+        for (fid, *rest), members in sorted(series.items(), key=lambda kv: str(kv[0])):
+            members = sorted(members, key=lambda r: pos[r[key]])
+            name = ", ".join(f"{k.split('.')[-1]}={_fmt(v)}" for k, v in
+                             zip(others, rest, strict=True))
+            ax.plot([pos[r[key]] for r in members], [_num(r[fig_key]) for r in members],
+                    STYLE.get(fid, "-"), marker="o", markersize=3,
+                    label=f"{fid}{': ' + name if name else ''}")
+        ys = np.array([_num(r[fig_key]) for r in grid])
+        ys = ys[np.isfinite(ys)]
+        if ys.size and ys.min() > 0 and ys.max() > 100 * ys.min():
+            ax.set_yscale("log")
+        ax.set_title(label, fontsize="small")
+        ax.set_xlabel(key, fontsize="small")
+        if not numeric:
+            ax.set_xticks(range(len(values)), [str(v) for v in values], fontsize="x-small",
+                          rotation=30)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if len(labels) <= 16:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4),
+                   fontsize="x-small")
+    fig.suptitle(f"figures against {key}")
+    return fig
+
+
+def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """Indices of the points no other beats on both counts (wider field, smaller error),
+    ordered by field of view."""
+    fov, error = np.asarray(fov, float), np.asarray(error, float)
+    ok = np.flatnonzero(np.isfinite(fov) & np.isfinite(error))
+    front = [i for i in ok if not any(
+        fov[j] >= fov[i] and error[j] <= error[i] and (fov[j] > fov[i] or error[j] < error[i])
+        for j in ok)]
+    return np.asarray(sorted(front, key=lambda i: fov[i]), dtype=int)
+
+
+def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcsec") -> Figure:
+    """Calibrated error against field of view, the Pareto front, the base design marked."""
+    fig = Figure(figsize=(7.5, 5.4), layout="constrained")
+    ax = fig.subplots()
+    for fid in sorted({r["fidelity"] for r in rows}):
+        sel = [r for r in rows if r["fidelity"] == fid]
+        fov = np.array([_num(r["fov_deg"]) for r in sel])
+        err = np.array([_num(r[error_key]) for r in sel])
+        ax.plot(fov, err, "o", alpha=0.5, label=f"{fid}: points")
+        front = pareto_front(fov, err)
+        if front.size:
+            ax.plot(fov[front], err[front], STYLE.get(fid, "-"), label=f"{fid}: Pareto front")
+        base = [i for i, r in enumerate(sel) if "base design" in r["role"]]
+        if base:
+            ax.plot(fov[base], err[base], "*", markersize=16, mec="k",
+                    label=f"{fid}: the paper's design (base scene)")
+    ax.plot([PAPER["fov_deg"]], [PAPER["calibrated_max_arcsec"]], "kx", markersize=10,
+            label="the paper's claim (2.4 deg, < 2\")")
+    ax.set_xlabel("field of view [deg]")
+    ax.set_ylabel(f"{error_key} [arcsec]")
+    ax.set_yscale("log")
+    ax.legend(fontsize="x-small")
+    ax.set_title("accuracy against field of view")
+    return fig
+
+
+def _pairs(rows: list[dict], keys: tuple[str, ...]) -> list[tuple[dict, dict]]:
+    by = defaultdict(dict)
+    for r in rows:
+        by[(r["role"] == "base design", *(str(r[k]) for k in keys))][r["fidelity"]] = r
+    return [(d["analytic"], d["render"]) for d in by.values() if len(d) == 2]
+
+
+def _rel(a: float, b: float) -> float:
+    a, b = _num(a), _num(b)
+    return abs(b - a) / max(abs(a), abs(b), 1e-12)
+
+
+def comparison_blocks(rows: list[dict], keys: tuple[str, ...]) -> list:
+    """Where the analytic (ideal lens) and the rendered (real lens) figures agree."""
+    pairs = _pairs(rows, keys)
+    if not pairs:
+        return [Paragraph("No point has both fidelities yet: run the study again with "
+                          "`--fidelity both` (or the other fidelity into the same directory) "
+                          "to compare the ideal lens with the rendered one.")]
+    table_rows, verdicts = [], []
+    for k in COMPARED:
+        rel = np.array([_rel(a[k], r[k]) for a, r in pairs])
+        ok = np.isfinite(rel)
+        worst = int(np.nanargmax(np.where(ok, rel, -1))) if ok.any() else 0
+        where = ", ".join(f"{p.split('.')[-1]}={_fmt(pairs[worst][0][p])}" for p in keys)
+        verdict = "agree" if ok.any() and np.nanmax(rel) <= AGREE else "differ"
+        verdicts.append((k, verdict))
+        table_rows.append((f"`{k}`", _fmt(float(np.nanmedian(rel)) * 100) if ok.any() else "-",
+                           _fmt(float(np.nanmax(rel)) * 100) if ok.any() else "-", where,
+                           verdict))
+    detail = [(*(_fmt(a[p]) for p in keys), *(f"{_fmt(a[k])} / {_fmt(r[k])}"
+                                               for k in COMPARED)) for a, r in pairs]
+    agree = [k for k, v in verdicts if v == "agree"]
+    differ = [k for k, v in verdicts if v == "differ"]
+    return [
+        Paragraph(f"{len(pairs)} points have both fidelities. The analytic model is the "
+                  "closed-form projection of the limb-darkened disc through an ideal lens "
+                  "(x = f tan angle, no aberration, no defocus, monochrome); the render traces "
+                  "the real plano-convex lens. Within "
+                  f"{AGREE:.0%} everywhere: {', '.join(f'`{k}`' for k in agree) or 'none'}. "
+                  f"Differing somewhere: {', '.join(f'`{k}`' for k in differ) or 'none'}: "
+                  "there the lens (spherical aberration and coma blur and skew the image, "
+                  "more off axis and at short focal ratios) or the render's Monte Carlo noise "
+                  "makes the difference."),
+        Table(("figure", "median difference (%)", "largest difference (%)",
+               "at the point", "verdict"), tuple(table_rows),
+              caption="Analytic against render, relative difference |r - a| / max(|a|, |r|)."),
+        Table((*keys, *COMPARED), tuple(detail),
+              caption="Each point: analytic / render."),
+    ]
+
+
+def _slug(key: str) -> str:
+    return key.replace(".", "_")
+
+
+def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: int,
+                 wall_s: float) -> tuple[str, str]:
+    """Save the figures in ``out``; return the report as (Markdown, HTML).
+
+    ``plan`` is a :class:`validation.trade_schema.Plan`; ``rows`` the results' rows, of
+    one or both fidelities.
+    """
+    rows = list(rows)
+    keys = plan.keys
+    study = plan.study
+    fids = sorted({r["fidelity"] for r in rows})
+    blocks: list = [
+        Heading(f"sunstrip trade: {plan.source.name}", 1),
+        Paragraph(f"Base scene `{study.base}`, {len(plan.points)} points "
+                  f"({study.combine} of {', '.join(f'`{k}`' for k in keys)}), fidelity "
+                  f"{' and '.join(fids)}; {computed} computed, {cached} read from the cache"
+                  f"{f', **{failed} failed**' if failed else ''}, {wall_s:.1f} s. "
+                  f"{study.description}".strip()),
+        Paragraph("Each point: a calibration sweep of "
+                  f"{study.settings.sweep_count} angles over the point's field and a test "
+                  "sweep between them (the paper's experiment, piecewise-linear calibration "
+                  f"every {study.settings.segment_arcmin:g}'), five fixed angles with "
+                  f"{study.settings.realizations} noisy realizations (random sigma, A6, "
+                  "Cramer-Rao bound, efficiency), and one pixel in 1/100 px steps (S-curve). "
+                  "The fixed-angle figures are those of the thresholded centroid at the "
+                  "point's threshold; the calibrated figures use the point's estimator. "
+                  "Seeds are fixed, so points differ only by their parameters."),
+    ]
+    shown = ("calibrated_max_error_arcsec", "calibrated_max_error_central_arcsec",
+             "calibrated_3sigma_arcsec", "subdivision", "centroid_sigma_arcsec",
+             "crlb_sigma_arcsec", "s_curve_pp_arcsec", "fov_deg")
+    blocks.append(Table(("fidelity", "role", *keys, *shown),
+                        tuple((r["fidelity"], r["role"], *(_fmt(r[k]) for k in keys),
+                               *(_fmt(r[k]) for k in shown)) for r in rows),
+                        caption="Results (every figure of every point is in results.csv)."))
+    blocks.append(Heading("Accuracy against field of view", 2))
+    save_figure(pareto_figure(rows), out / "pareto.png")
+    blocks.append(Image("pareto.png", "Calibrated maximum error (whole field) against the "
+                        "field of view; the Pareto front joins the points no other beats on "
+                        "both; the star is the base scene (the paper's design), the cross the "
+                        "paper's claim."))
+    blocks.append(Heading("Figures against each parameter", 2))
+    for key in keys:
+        name = f"vs_{_slug(key)}.png"
+        save_figure(parameter_figure(rows, key, keys), out / name)
+        blocks.append(Image(name, f"Every figure against {key} (dashed: analytic, solid: "
+                            "render; one curve per value of the other parameters)."))
+    blocks.append(Heading("Analytic against render", 2))
+    blocks += comparison_blocks(rows, keys)
+    return to_markdown(blocks), to_html(blocks, f"sunstrip trade: {plan.source.name}")
