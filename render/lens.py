@@ -170,6 +170,33 @@ def window_arrays(w: WindowGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return pos, nrm, tri.astype(np.uint32)
 
 
+def housing_mesh(half_width_mm: float, length_mm: float, top_z_mm: float, bsdf):
+    """The housing's four walls (x = +-w from the CCD plane to the lens, y = +-L/2) as a
+    ``mitsuba.Mesh`` carrying ``bsdf``; normals face into the cavity."""
+    mi = mitsuba()
+    import drjit as dr
+
+    x, y, z = half_width_mm, length_mm / 2, top_z_mm
+    walls = [([(-x, -y, 0), (-x, y, 0), (-x, y, z), (-x, -y, z)], (1, 0, 0)),
+             ([(x, -y, 0), (x, y, 0), (x, y, z), (x, -y, z)], (-1, 0, 0)),
+             ([(-x, -y, 0), (x, -y, 0), (x, -y, z), (-x, -y, z)], (0, 1, 0)),
+             ([(-x, y, 0), (x, y, 0), (x, y, z), (-x, y, z)], (0, -1, 0))]
+    pos = np.array([p for corners, _ in walls for p in corners], dtype=float)
+    nrm = np.array([n for corners, n in walls for _ in corners], dtype=float)
+    tri = np.array([[4 * k, 4 * k + 1, 4 * k + 2] for k in range(4)]
+                   + [[4 * k, 4 * k + 2, 4 * k + 3] for k in range(4)])
+    tri = _wind_outwards(pos, nrm, tri).astype(np.uint32)
+    props = mi.Properties()
+    props["bsdf"] = bsdf
+    mesh = mi.Mesh("housing", len(pos), len(tri), props=props, has_vertex_normals=True)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = dr.ravel(mi.Point3f(*(pos.T.astype(np.float32))))
+    params["vertex_normals"] = dr.ravel(mi.Normal3f(*(nrm.T.astype(np.float32))))
+    params["faces"] = dr.ravel(mi.Vector3u(*tri.T))
+    params.update()
+    return mesh
+
+
 def lens_mesh(geom: LensGeometry, bsdf, window: WindowGeometry | None = None):
     """A ``mitsuba.Mesh`` of the lens (and the CCD window) carrying ``bsdf``."""
     mi = mitsuba()

@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from render.lens import LensGeometry, WindowGeometry, lens_arrays, lens_geometry, lens_mesh
+from render.lens import (
+    LensGeometry,
+    WindowGeometry,
+    housing_mesh,
+    lens_arrays,
+    lens_geometry,
+    lens_mesh,
+)
 from render.sun import DiscModel, disc_model, sample_disc, sun_frames
 from render.variant import mitsuba
 from scenes.schema import Scene
@@ -33,8 +40,14 @@ LOST = 2**32 - 1
 DIRECT = (("front", "T"), ("back", "T"))
 GHOST = (("front", "T"), ("back", "R"), ("front", "R"), ("back", "T"))
 THROUGH_WINDOW = (("wtop", "T"), ("wbot", "T"))
+HOUSING = (("ccd", "R"), ("housing", "D"))
 WINDOW_GHOSTS = ((("ccd", "R"), ("wbot", "R")),
                  (("ccd", "R"), ("wbot", "T"), ("wtop", "R"), ("wbot", "T")))
+
+
+def stray_needs_rng(programs) -> bool:
+    """Whether a program has a diffuse event (it draws independent numbers)."""
+    return any(lobe == "D" for program in programs for _, lobe in program)
 
 
 def _programs(stray) -> list[tuple]:
@@ -45,6 +58,13 @@ def _programs(stray) -> list[tuple]:
         programs.append(GHOST + window)
     if stray.window_ghosts:
         programs += [DIRECT + window + ghost for ghost in WINDOW_GHOSTS]
+    if stray.ccd_lens_ghost:
+        up = tuple(reversed(window))       # the same plate, crossed upwards
+        programs.append(DIRECT + window + (("ccd", "R"),) + up + (("back", "R"),) + window)
+    if stray.housing:
+        programs.append(DIRECT + window + HOUSING)
+        if stray.ccd_scatter > 0:
+            programs.append(DIRECT + window + (("ccd", "D"), ("housing", "D")))
     return programs
 
 
@@ -63,6 +83,7 @@ class TracerSetup:
     ccd_rotation_rad: float = 0.0
     lens_ghosts: bool = False
     ccd_reflectance: float = 0.0
+    ccd_scatter: float = 0.0
 
 
 def sobol_points(n: int, seed: int) -> np.ndarray:
@@ -115,7 +136,8 @@ class StripTracer:
             seed=scene.render.seed if seed is None else seed,
             ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),
             ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)),
-            lens_ghosts=scene.stray.lens_ghosts, ccd_reflectance=scene.stray.ccd_reflectance)
+            lens_ghosts=scene.stray.lens_ghosts, ccd_reflectance=scene.stray.ccd_reflectance,
+            ccd_scatter=scene.stray.ccd_scatter)
         self.bsdf = mi.load_dict({"type": "dielectric", "int_ior": self.setup.index,
                                   "ext_ior": 1.0})
         stray = scene.stray
@@ -126,7 +148,15 @@ class StripTracer:
         self.n_lens_prims = len(lens_arrays(self.setup.geom)[2])
         self.programs = _programs(stray)
         self.mesh = lens_mesh(self.setup.geom, self.bsdf, self.window)
-        self.mi_scene = mi.load_dict({"type": "scene", "lens": self.mesh})
+        shapes = {"type": "scene", "lens": self.mesh}
+        self.housing = None
+        if stray.housing:
+            self.housing_bsdf = mi.load_dict({"type": "diffuse",
+                                              "reflectance": stray.housing_reflectance})
+            self.housing = housing_mesh(stray.housing_half_width_mm, scene.lens.length_mm,
+                                        self.setup.geom.flat_z_mm, self.housing_bsdf)
+            shapes["housing"] = self.housing
+        self.mi_scene = mi.load_dict(shapes)
         self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
                                               self.setup.seed).ravel())
 
@@ -177,8 +207,16 @@ class StripTracer:
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
         outs = []
+        # independent numbers for diffuse bounces: a PCG32 stream per path, seeded by the
+        # frame's shift and the path's index alone (batch-independent, deterministic)
+        # (PCG32's constructor adds the lane's index in the launch; seed() does not)
+        rng = None
+        if stray_needs_rng(self.programs):
+            rng = mi.PCG32()
+            rng.seed(mi.UInt64(dr.gather(mi.UInt32, shift_buf, f * 3)) << 32 | mi.UInt64(j),
+                     mi.UInt64(0xDA3E39CB94B95BDB))
         for program in self.programs:
-            out, transmittance, active = self._through_lens(ray, program)
+            out, transmittance, active = self._through_lens(ray, program, rng)
             gidx = self._bin(out, f, active & (transmittance > 0))
             outs.append((gidx, weight * transmittance))
         dr.eval(*[x for pair in outs for x in pair])
@@ -204,7 +242,7 @@ class StripTracer:
         return dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
 
 
-    def _through_lens(self, ray, program=None):
+    def _through_lens(self, ray, program=None, rng=None):
         """Follow a ray through the lens's faces, one event per step of ``program``.
 
         Each step names the face the ray must hit ("front" or "back") and the lobe of
@@ -226,19 +264,39 @@ class StripTracer:
                  "wtop": (n, n + 2), "wbot": (n + 2, n + 4)}
         active = mi.Bool(True)
         transmittance = mi.Float(1.0)
+        lens_ptr = mi.ShapePtr(self.mesh)
         for face, lobe in program or self.programs[0]:
-            if face == "ccd":       # specular reflection off the CCD's (tilted) surface
+            if face == "housing":   # one diffuse bounce off a wall, sampled by its BSDF
+                si = self.mi_scene.ray_intersect(ray, active)
+                active &= si.is_valid() & (si.shape == mi.ShapePtr(self.housing))
+                ctx = mi.BSDFContext(mi.TransportMode.Importance)
+                bs, w = self.housing_bsdf.sample(ctx, si, rng.next_float32(),
+                                                 mi.Point2f(rng.next_float32(),
+                                                            rng.next_float32()), active)
+                d = si.to_world(bs.wo)
+                transmittance *= w[0]
+                ray = mi.Ray3f(si.p + d * RAY_STEP_MM, d)
+                continue
+            if face == "ccd":       # reflection off the CCD's (tilted) surface
                 ct, st = float(np.cos(s.ccd_tilt_rad)), float(np.sin(s.ccd_tilt_rad))
                 normal = mi.Vector3f(-st, 0.0, ct)
                 t = -dr.dot(ray.o, normal) / dr.dot(ray.d, normal)
-                d = ray.d - normal * (2 * dr.dot(ray.d, normal))
-                transmittance *= s.ccd_reflectance
+                if lobe == "R":     # specular
+                    d = ray.d - normal * (2 * dr.dot(ray.d, normal))
+                    transmittance *= s.ccd_reflectance
+                else:               # Lambertian, cosine-sampled: the weight is the albedo
+                    local = mi.warp.square_to_cosine_hemisphere(
+                        mi.Point2f(rng.next_float32(), rng.next_float32()))
+                    d = mi.Frame3f(normal).to_world(local)
+                    transmittance *= s.ccd_scatter
                 ray = mi.Ray3f(ray.o + ray.d * t + d * RAY_STEP_MM, d)
                 continue
             ctx = mi.BSDFContext(mi.TransportMode.Importance, lobes[lobe])
             lo, hi = faces[face]
             si = self.mi_scene.ray_intersect(ray, active)
             active &= si.is_valid() & (si.prim_index >= lo) & (si.prim_index < hi)
+            if self.housing is not None:
+                active &= si.shape == lens_ptr
             bs, w = self.bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5), active)
             d = si.to_world(bs.wo)
             transmittance *= w[0]

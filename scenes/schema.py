@@ -157,7 +157,11 @@ class Stray(_Frozen):
     cover plate above the CCD (the image goes through it; the CCD moves back by its
     focal shift t (1 - 1/n)). ``window_ghosts``: light reflected by the CCD's surface
     (specular reflectance ``ccd_reflectance``; bare silicon is ~0.33 in the red) and sent
-    back down by the window's lower or upper face.
+    back down by the window's lower or upper face. ``ccd_lens_ghost``: the CCD's
+    specular reflection sent back by the lens's flat face. ``housing``: the box between
+    the lens and the CCD, its walls a ``diffuse`` BSDF of albedo ``housing_reflectance``:
+    the CCD's reflection (specular, and the diffuse part ``ccd_scatter``) scattered once
+    by a wall back onto the array.
     """
 
     lens_ghosts: bool = False
@@ -166,6 +170,13 @@ class Stray(_Frozen):
     window_gap_mm: float = Field(0.5, gt=0, le=10, description="CCD surface to the plate")
     window_ghosts: bool = False
     ccd_reflectance: float = Field(0.3, ge=0, le=1)
+    ccd_lens_ghost: bool = False
+    ccd_scatter: float = Field(0.0, ge=0, le=1, description="diffuse (Lambertian) part of "
+                               "the CCD's reflectance, which reaches the housing walls")
+    housing: bool = False
+    housing_reflectance: float = Field(0.05, ge=0, le=1, description="diffuse albedo of "
+                                       "the walls (black anodising ~0.05)")
+    housing_half_width_mm: float = Field(7.0, gt=0, le=100, description="walls at +-x")
 
     @model_validator(mode="after")
     def _window(self) -> Stray:

@@ -59,6 +59,15 @@ EXPERIMENT_VARIANTS = (
      {"detector.noise_model": "paper", "detector.paper_delta": 1e-9,
       "detector.prnu_sigma": 0.0}),
 )
+#: Stray light rendered: (label, the scene it is compared with, what it adds).
+STRAY_CASES = (
+    ("lens ghost (two reflections inside the lens)", {}, {"stray.lens_ghosts": True}),
+    ("CCD-lens ghost (CCD, then the lens's flat face)", {}, {"stray.ccd_lens_ghost": True}),
+    ("window ghosts (0.7 mm cover plate)", {"stray.ccd_window": True},
+     {"stray.window_ghosts": True}),
+    ("housing walls (albedo 0.05; CCD 2 % diffuse)", {},
+     {"stray.housing": True, "stray.ccd_scatter": 0.02}),
+)
 #: Dates of the solar-distance case (near perihelion and aphelion).
 SOLAR_DATES = (("perihelion", "2026-01-03"), ("aphelion", "2026-07-04"))
 #: The paper-noise levels of the sigma-against-delta figure.
@@ -128,14 +137,14 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                              S_CURVE_START_DEG + pixel_deg, 101,
                                              plan.s_curve_spp, seed + 4), band),
                               cache, "band-s-curve")
-    ghost_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
-                                           {"stray.lens_ghosts": True}), cache, "ghost-fixed")
-    window = {"stray.ccd_window": True}
-    window_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
-                                            window), cache, "window-fixed")
-    window_ghost_fixed, _ = cached_render(
-        replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
-                window | {"stray.window_ghosts": True}), cache, "window-ghost-fixed")
+    stray_fixed = {}
+    for label, base_updates, updates in STRAY_CASES:
+        def fixed_with(u, tag):
+            sc = replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2), u) if u else None
+            return cached_render(sc, cache, tag)[0] if sc is not None else fixed_irr
+        base_irr = fixed_with(base_updates, "stray-base-" + "-".join(sorted(base_updates)))
+        with_irr = fixed_with(base_updates | updates, "stray-" + "-".join(sorted(updates)))
+        stray_fixed[label] = (base_irr, with_irr)
     say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
     fine_irr, fine_angle = cached_render(
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
@@ -166,11 +175,9 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                        realizations=plan.realizations, include_physical=False)
     say("cases: method, fixed, invariance, asymmetry")
     method = cases.method_error(s_irr, s_angle)
-    ghost = tuple(cases.band_effect(base, with_light, np.rad2deg(fixed_angle), method, method,
-                                    threshold_fraction=f)
-                  for base, with_light in ((fixed_irr, ghost_fixed),
-                                           (window_fixed, window_ghost_fixed))
-                  for f in (0.1, 0.0))
+    ghost = tuple((label, *(cases.band_effect(b, w, np.rad2deg(fixed_angle), method, method,
+                                              threshold_fraction=f) for f in (0.1, 0.0)))
+                  for label, (b, w) in stray_fixed.items())
     spectral = cases.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
                                  method, cases.method_error(band_s, s_angle))
     fixed = cases.fixed_error(cal_irr, cal_angle, scene)

@@ -248,23 +248,22 @@ def _band(r, px) -> list:
 
 
 def _ghost(r, px) -> list:
-    lens10, lens0, win10, win0 = r.ghost
-    n = r.scene.lens.index_at(r.scene.sun.wavelength_nm)
-    r2 = ((n - 1) / (n + 1)) ** 4
+    angles = r.ghost[0][1].angle_deg
+    rows = []
+    for label, at10, at0 in r.ghost:
+        rows.append((label, "10 %", *(_f(v * px) for v in at10.centroid_shift_px)))
+        rows.append((label, "none", *(_f(v * px) for v in at0.centroid_shift_px)))
     st = r.scene.stray
-    rows = tuple((f"{a:g}", *(_f(c.centroid_shift_px[k] * px) for c in (lens10, lens0, win10,
-                                                                         win0)))
-                 for k, a in enumerate(lens10.angle_deg))
-    return [Heading("Stray light, rendered: ghosts"),
-            Paragraph("The lens's ghost: light reflected at the flat face and again at the "
-                      f"curved face before it leaves (about R^2 = {100 * r2:.2f} % of the "
-                      "image at normal incidence, most of it spread beyond the array). The "
-                      f"window's ghosts: an N-BK7 cover plate {st.window_thickness_mm:g} mm "
-                      f"thick, {st.window_gap_mm:g} mm above a CCD of specular reflectance "
-                      f"{st.ccd_reflectance:g}; the CCD's reflection comes back from the "
-                      "plate's lower or upper face, displaced along the chief ray, and bright "
-                      "enough to pass a 10 % threshold. Centroid shifts in arcsec, against "
-                      "the same render without the ghosts. The baffle's walls and Earth's "
-                      "albedo are not rendered yet; the analytic gradient above stands in."),
-            Table(("angle (deg)", "lens ghost, 10 %", "lens ghost, no threshold",
-                   "window ghosts, 10 %", "window ghosts, no threshold"), rows)]
+    return [Heading("Stray light, rendered"),
+            Paragraph("Each path is a sequence of face events, Fresnel-weighted (or weighted "
+                      "by a diffuse BSDF's albedo), binned with the image; the table gives "
+                      "how far each moves the centroid (arcsec) against the same render "
+                      "without it, with a 10 % threshold and with none. The CCD reflects "
+                      f"{st.ccd_reflectance:g} specularly. Faint, broad light (the ghosts "
+                      "that crossed a focus again, the housing's scatter) moves the "
+                      "unthresholded centroid towards the axis and vanishes under the "
+                      "threshold; the window's ghosts, displaced but nearly focused, pass "
+                      "it. Earth's albedo is not rendered yet; the analytic gradient above "
+                      "stands in."),
+            Table(("stray light", "threshold", *(f"{a:g} deg" for a in angles)),
+                  tuple(rows))]

@@ -68,3 +68,33 @@ def test_window_ghosts_move_the_centroid_as_their_geometry_says(preset):
     expected_px = shift_mm * slope / (scene.ccd.pitch_um * 1e-3) / (1 + extra)
     moved = centroid_px(ghosts) - centroid_px(win)
     assert moved == pytest.approx(expected_px, rel=0.15)
+
+
+def test_ccd_lens_ghost_is_a_faint_broad_halo(preset):
+    angles = np.deg2rad([-0.8, 0.8])
+    clean = StripTracer(preset).render(angles, np.arange(2))
+    ghost = StripTracer(replace(preset, {"stray.ccd_lens_ghost": True})).render(
+        angles, np.arange(2))
+    n = preset.lens.index_at(preset.sun.wavelength_nm)
+    ceiling = preset.stray.ccd_reflectance * ((n - 1) / (n + 1)) ** 2
+    extra = ghost.sum(axis=1) / clean.sum(axis=1) - 1
+    assert np.all((0 < extra) & (extra < ceiling))
+    # spread over the whole array (it crossed the lens's focal length twice more)
+    assert np.all((ghost - clean)[:, [0, -1]] > 0)
+    shift = centroid_px(ghost) - centroid_px(clean)
+    assert shift[0] > 0 > shift[1]                       # pulled towards the axis
+
+
+def test_housing_scatter_scales_with_the_albedos_and_is_batch_independent(preset):
+    angles = np.deg2rad([-0.5, 0.0, 0.5])
+    base = replace(preset, {"stray.housing": True, "stray.ccd_scatter": 0.02})
+    clean = StripTracer(preset).render(angles, np.arange(3))
+    one = StripTracer(base).render(angles, np.arange(3))
+    two = StripTracer(replace(base, {"stray.housing_reflectance": 0.10})).render(
+        angles, np.arange(3))
+    extra1, extra2 = (one - clean).sum(axis=1), (two - clean).sum(axis=1)
+    assert np.all(extra1 > 0)
+    assert extra2 == pytest.approx(2 * extra1, rel=0.02)  # the same paths, twice the albedo
+    alone = StripTracer(base).render(angles[1:2], np.arange(1, 2))
+    assert np.array_equal(alone[0], one[1])
+    assert abs(centroid_px(one)[1] - centroid_px(clean)[1]) < 1e-3   # symmetric on axis
