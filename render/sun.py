@@ -34,6 +34,8 @@ class DiscModel:
     semidiameter_rad: float
     limb_coefficients: tuple[float, ...]
     central_radiance: float
+    spot_area: float = 0.0
+    spot_offset: float = 0.0   # in disc radii along e1 (the image is inverted: -offset)
 
     @property
     def tan_radius(self) -> float:
@@ -44,8 +46,20 @@ def disc_model(scene: Scene) -> DiscModel:
     """The scene's Sun as a :class:`DiscModel`."""
     r = sunlib.semidiameter_rad(scene.sun.au)
     coeffs = scene.sun.limb_coefficients
-    return DiscModel(r, coeffs, sunlib.central_radiance(
-        scene.sun.spectral_irradiance_w_m2_nm, r, coeffs))
+    sun = scene.sun
+    return DiscModel(r, coeffs, sunlib.central_radiance(sun.spectral_irradiance_w_m2_nm, r,
+                                                        coeffs),
+                     spot_area=sun.sunspot_area_fraction, spot_offset=-sun.sunspot_offset)
+
+
+def _spotted(model: DiscModel, px, py, radiance):
+    """Radiance with the model's dark spot (a disc of area fraction f) cut out."""
+    import drjit as dr
+
+    if model.spot_area <= 0:
+        return radiance
+    dx = px - model.spot_offset
+    return dr.select(dx * dx + py * py < model.spot_area, 0.0, radiance)
 
 
 def sun_direction(stage_angle_rad, cross_angle_rad=0.0) -> np.ndarray:
@@ -146,7 +160,7 @@ def sample_disc(model: DiscModel, c, e1, e2, sample):
     t = dr.normalize(c + e1 * (tr * px) + e2 * (tr * py))
     mu2 = (1.0 - p2) * inv * inv
     jac = inv * inv * inv * half_chord * (4.0 * tr * tr)
-    return -t, limb_radiance(model, mu2), jac
+    return -t, _spotted(model, px, py, limb_radiance(model, mu2)), jac
 
 
 def tangent_coordinates(c, e1, e2, t):
@@ -165,7 +179,9 @@ def disc_radiance(model: DiscModel, c, e1, e2, t):
     r2 = xi * xi + eta * eta
     p2 = r2 / (model.tan_radius**2)
     inside = (p2 < 1.0) & (ct > 0)
-    return dr.select(inside, limb_radiance(model, (1.0 - p2) / (1.0 + r2)), 0.0)
+    radiance = _spotted(model, xi / model.tan_radius, eta / model.tan_radius,
+                        limb_radiance(model, (1.0 - p2) / (1.0 + r2)))
+    return dr.select(inside, radiance, 0.0)
 
 
 @cache

@@ -93,6 +93,11 @@ class Sun(_Frozen):
     linear_u: float = Field(0.6, ge=0.0, le=1.0, description="coefficient of the linear law")
     wavelength_nm: float = Field(ge=401.97, le=1046.6)
     spectral_irradiance_1au_w_m2_nm: float = Field(gt=0, description="at normal incidence, 1 AU")
+    sunspot_area_fraction: float = Field(0.0, ge=0, le=0.05, description="a dark spot, area "
+                                         "as a fraction of the disc (0: none)")
+    sunspot_offset: float = Field(0.5, ge=-0.95, le=0.95, description="the spot's centre, "
+                                  "in disc radii along the measuring axis (+: towards "
+                                  "higher pixels in the image)")
 
     @model_validator(mode="after")
     def _one_distance(self) -> Sun:

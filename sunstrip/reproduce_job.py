@@ -59,6 +59,8 @@ EXPERIMENT_VARIANTS = (
      {"detector.noise_model": "paper", "detector.paper_delta": 1e-9,
       "detector.prnu_sigma": 0.0}),
 )
+#: Sunspot areas (fractions of the disc), drawn analytically and rendered.
+SUNSPOT_FRACTIONS = (0.001, 0.003, 0.01)
 #: Stray light rendered: (label, the scene it is compared with, what it adds).
 STRAY_CASES = (
     ("lens ghost (two reflections inside the lens)", {}, {"stray.lens_ghosts": True}),
@@ -145,6 +147,12 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         base_irr = fixed_with(base_updates, "stray-base-" + "-".join(sorted(base_updates)))
         with_irr = fixed_with(base_updates | updates, "stray-" + "-".join(sorted(updates)))
         stray_fixed[label] = (base_irr, with_irr)
+    spots = []
+    for frac in SUNSPOT_FRACTIONS:
+        spotted, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
+                                           {"sun.sunspot_area_fraction": frac}), cache,
+                                   f"sunspot-{frac:g}")
+        spots.append(spotted[3])
     say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
     fine_irr, fine_angle = cached_render(
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
@@ -188,7 +196,13 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     n_glass = scene.lens.index_at(scene.sun.wavelength_nm)
     asym = cases.asymmetry(cal_irr, cal_angle, fixed_irr[3], scene,
                            central_radiance=disc.central_radiance,
-                           transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2)
+                           transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2,
+                           spot_fractions=SUNSPOT_FRACTIONS)
+    from centroid.estimators import threshold_centroid
+
+    c0 = threshold_centroid(fixed_irr[3:4], threshold_fraction=0.1).position_px[0]
+    sunspot_rendered = np.array([threshold_centroid(sp[None], threshold_fraction=0.1)
+                                 .position_px[0] - c0 for sp in spots])
     solar = cases.solar_distance(cal_irr, cal_angle, distances)
     say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
     from render.tracer import StripTracer
@@ -220,6 +234,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
         asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
         tolerances=tol, solar=solar, spectral=spectral, ghost=ghost,
+        sunspot_rendered=sunspot_rendered,
         fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())

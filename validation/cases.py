@@ -324,8 +324,8 @@ def asymmetry(sweep: np.ndarray, sweep_angle_rad: np.ndarray, strip: np.ndarray,
     zero = threshold_centroid(sweep, threshold=0.0).position_px
     half = threshold_centroid(sweep, threshold_fraction=0.5).position_px
     step_px = abs(b) * np.median(np.abs(np.diff(t)))
-    window = max(1, round(1.0 / step_px)) if step_px > 0 else 1
     diff = (zero - half)[central]
+    window = min(max(1, round(1.0 / step_px)), len(diff)) if step_px > 0 else 1
     smooth = np.convolve(diff, np.ones(window) / window, mode="valid")
     angles_c = np.rad2deg(sweep_angle_rad[central])
     lens = (np.convolve(angles_c, np.ones(window) / window, mode="valid"), smooth)

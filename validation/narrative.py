@@ -183,17 +183,23 @@ def _invariance(r, px) -> list:
 
 def _asymmetry(r, px) -> list:
     a = r.asymmetry
-    rows = [("background gradient " + _f(g), _f(s * px)) for g, s in zip(*a.gradient,
-                                                                         strict=True)]
-    rows += [("sunspot, " + _f(100 * f) + " % of the disc", _f(s * px))
-             for f, s in zip(*a.sunspot, strict=True)]
+    rows = [("background gradient " + _f(g), _f(s * px), "-") for g, s in zip(*a.gradient,
+                                                                              strict=True)]
+    rows += [("sunspot, " + _f(100 * f) + " % of the disc", _f(s * px), _f(rs * px))
+             for f, s, rs in zip(*a.sunspot, r.sunspot_rendered, strict=True)]
     if len(a.truncation[1]):
         rows.append(("truncation at the field's ends (max)",
-                     _f(np.nanmax(np.abs(a.truncation[1])) * px)))
+                     _f(np.nanmax(np.abs(a.truncation[1])) * px), "(rendered)"))
     rows.append(("lens asymmetry: centroid at 0 % minus at 50 % threshold (range)",
-                 _f(np.ptp(a.lens[1]) * px)))
+                 _f(np.ptp(a.lens[1]) * px), "(rendered)"))
     return [Heading("Asymmetric images"),
-            Table(("case", "centroid shift (\")"), tuple(rows)),
+            Paragraph("Centroid shifts (arcsec, 10 % threshold) on the rendered strip at "
+                      "0.4 deg. The sunspot (fully dark, centred half a radius towards higher "
+                      "pixels) is drawn twice: as the closed-form projection of a dark disc "
+                      "subtracted from the rendered strip, and rendered by the solar disc "
+                      "emitter itself; the truncation and the lens's asymmetry come from "
+                      "the rendered sweep."),
+            Table(("case", "centroid shift (\")", "rendered (\")"), tuple(rows)),
             Image("asymmetry.png", "truncation, stray-light gradient, sunspot, lens")]
 
 

@@ -57,6 +57,7 @@ class Results:
     solar: object
     spectral: object
     ghost: object
+    sunspot_rendered: np.ndarray
     fixed_profile: np.ndarray
     wall_s: float
 

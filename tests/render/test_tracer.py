@@ -122,3 +122,24 @@ def test_kernels_compile_once_per_sweep(preset):
     for later in per_batch[1:]:
         assert {k["hash"] for k in later} <= first
         assert all(k["cache_hit"] for k in later)
+
+
+def test_rendered_sunspot_matches_the_analytic_dip(preset):
+    from centroid.estimators import threshold_centroid
+    from validation.cases import asymmetry
+
+    angle = np.deg2rad([0.1])
+    clean = StripTracer(preset, spp=1024).render(angle, np.arange(1))
+    rendered = []
+    for frac in (0.003, 0.01):
+        spotted = StripTracer(replace(preset, {"sun.sunspot_area_fraction": frac}),
+                              spp=1024).render(angle, np.arange(1))
+        rendered.append(threshold_centroid(spotted, threshold_fraction=0.1).position_px[0]
+                        - threshold_centroid(clean, threshold_fraction=0.1).position_px[0])
+    disc = disc_model(preset)
+    analytic = asymmetry(np.repeat(clean, 3, 0), np.deg2rad([0.09, 0.1, 0.11]), clean[0],
+                         preset, central_radiance=disc.central_radiance,
+                         transmittance=_normal_transmittance(preset),
+                         spot_fractions=(0.003, 0.01)).sunspot[1]
+    assert rendered == pytest.approx(list(analytic), rel=0.05)
+    assert rendered[1] < 0          # a dark spot on the +x side pulls the centroid to -x
