@@ -44,6 +44,11 @@ def main() -> int:
         ("stray light: the lens's two-bounce ghost", replace(base, {"stray.lens_ghosts": True})),
         ("CCD window and its two ghosts", replace(base, {"stray.ccd_window": True,
                                                          "stray.window_ghosts": True})),
+        ("housing walls (diffuse) + CCD scatter", replace(base, {"stray.housing": True,
+                                                                 "stray.ccd_scatter": 0.02})),
+        ("Earth albedo, limb in the field", replace(base, {"stray.earth_albedo": 0.3,
+                                                           "stray.earth_angle_deg": 63.8})),
+        ("sunspot (1 % of the disc)", replace(base, {"sun.sunspot_area_fraction": 0.01})),
     ]
     rows = [(name, *per_frame_s(sc)) for name, sc in cases]
     ref = rows[0][2]

@@ -45,6 +45,22 @@ WINDOW_GHOSTS = ((("ccd", "R"), ("wbot", "R")),
                  (("ccd", "R"), ("wbot", "T"), ("wtop", "R"), ("wbot", "T")))
 
 
+def _earth(scene: Scene, setup: TracerSetup) -> dict:
+    """Per-sweep constants of the Earth's disc and of its sampling window."""
+    st, g = scene.stray, setup.geom
+    gamma = np.deg2rad(st.earth_angle_deg)
+    half_array = 0.5 * setup.n_pixels * setup.pitch_mm
+    return {
+        "centre": (float(-np.sin(gamma)), 0.0, float(np.cos(gamma))),
+        "cos_radius": float(np.cos(np.deg2rad(st.earth_radius_deg))),
+        "radiance": float(st.earth_albedo * scene.sun.spectral_irradiance_w_m2_nm / np.pi),
+        "x_window": float((half_array + 0.5 * g.aperture_mm + 1.0) / g.flat_z_mm),
+        "y_window": float(0.5 * g.length_mm / g.vertex_z_mm),
+        "band_mm": float(scene.ccd.pixel_height_um * 1e-3 + 0.6),
+        "pixel_h_mm": float(scene.ccd.pixel_height_um * 1e-3),
+    }
+
+
 def stray_needs_rng(programs) -> bool:
     """Whether a program has a diffuse event (it draws independent numbers)."""
     return any(lobe == "D" for program in programs for _, lobe in program)
@@ -157,6 +173,7 @@ class StripTracer:
                                         self.setup.geom.flat_z_mm, self.housing_bsdf)
             shapes["housing"] = self.housing
         self.mi_scene = mi.load_dict(shapes)
+        self.earth = _earth(scene, self.setup) if stray.earth_albedo > 0 else None
         self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
                                               self.setup.seed).ravel())
 
@@ -219,10 +236,57 @@ class StripTracer:
             out, transmittance, active = self._through_lens(ray, program, rng)
             gidx = self._bin(out, f, active & (transmittance > 0))
             outs.append((gidx, weight * transmittance))
+        if self.earth is not None:
+            outs.append(self._earth_paths(f, j, u, shift_buf))
         dr.eval(*[x for pair in outs for x in pair])
         gidx = np.concatenate([g_.numpy() for g_, _ in outs])
         w = np.concatenate([w_.numpy() for _, w_ in outs])
         return gidx, np.where(gidx != LOST, w, 0.0)
+
+    def _earth_paths(self, f, j, u, shift_buf):
+        """Light from the Earth's disc: bins and weights (per unit band length, like the Sun's).
+
+        Notes
+        -----
+        The Earth is far off the cylinder's axis, so the Sun's shortcut (paths start at
+        y = 0, the band being uniform along y) does not hold: paths start over the lens's
+        length and count only where they land on the pixel row (height h). Directions
+        t = (xi, eta, 1)/|.| are drawn uniformly in the window that can reach the array
+        (|xi| <= X, |eta| <= Y, X from the array's half length over f, Y from the lens's
+        half length over its height); the start's y is drawn in a band of height H = h +
+        2 margin around the straight line that ends on the row, so dA = D H per path, and
+        each path's power is divided by h to read per unit band length.
+        """
+        mi = mitsuba()
+        import drjit as dr
+
+        s, g, e = self.setup, self.setup.geom, self.earth
+        per = s.paths_per_frame
+        rng = mi.PCG32()
+        rng.seed(mi.UInt64(dr.gather(mi.UInt32, shift_buf, f * 3 + 1)) << 32 | mi.UInt64(j),
+                 mi.UInt64(0x853C49E6748FEA9B))
+        xi = (2.0 * u[0] - 1.0) * e["x_window"]
+        eta = (2.0 * u[2] - 1.0) * e["y_window"]
+        t = dr.normalize(mi.Vector3f(xi, eta, 1.0))
+        centre = mi.Vector3f(*e["centre"])
+        radiance = dr.select(dr.dot(t, centre) > e["cos_radius"], e["radiance"], 0.0)
+        q = 1.0 + xi * xi + eta * eta           # dOmega = dxi deta / q^(3/2)
+        jac = dr.rcp(q * dr.sqrt(q)) * (4.0 * e["x_window"] * e["y_window"])
+        k = -t
+        a = (u[1] - 0.5) * g.aperture_mm
+        y_stop = eta * g.rim_z_mm + (rng.next_float32() - 0.5) * e["band_mm"]
+        back = (g.vertex_z_mm + 1.0 - g.rim_z_mm) / -k.z
+        rot, shift = g.placement()
+        stop = mi.Point3f(*(float(shift[i] + rot[i, 2] * g.rim_z_mm) for i in range(3))) \
+            + mi.Vector3f(*(float(rot[i, 0]) for i in range(3))) * a \
+            + mi.Vector3f(0.0, 1.0, 0.0) * y_stop
+        ray = mi.Ray3f(stop - k * back, k)
+        weight = radiance * jac * -k.z * (g.aperture_mm * e["band_mm"] / per / e["pixel_h_mm"])
+        out, transmittance, active = self._through_lens(ray, self.programs[0])
+        t_ccd = -out.o.z / out.d.z
+        y_land = out.o.y + t_ccd * out.d.y
+        active &= dr.abs(y_land) <= 0.5 * e["pixel_h_mm"]
+        return self._bin(out, f, active & (transmittance > 0)), weight * transmittance
 
     def _bin(self, ray, f, active):
         """The pixel bin (frame * n_pixels + pixel) where a ray meets the CCD, or LOST."""

@@ -166,7 +166,9 @@ class Stray(_Frozen):
     specular reflection sent back by the lens's flat face. ``housing``: the box between
     the lens and the CCD, its walls a ``diffuse`` BSDF of albedo ``housing_reflectance``:
     the CCD's reflection (specular, and the diffuse part ``ccd_scatter``) scattered once
-    by a wall back onto the array.
+    by a wall back onto the array. ``earth_albedo``: the sunlit Earth as an extended
+    Lambertian emitter, radiance albedo x E_sun / pi, a disc of ``earth_radius_deg``
+    centred ``earth_angle_deg`` from the boresight (fixed in the head's frame).
     """
 
     lens_ghosts: bool = False
@@ -182,6 +184,13 @@ class Stray(_Frozen):
     housing_reflectance: float = Field(0.05, ge=0, le=1, description="diffuse albedo of "
                                        "the walls (black anodising ~0.05)")
     housing_half_width_mm: float = Field(7.0, gt=0, le=100, description="walls at +-x")
+    earth_albedo: float = Field(0.0, ge=0, le=1, description="Earth's Bond-like albedo; "
+                                "0: no Earth")
+    earth_angle_deg: float = Field(65.0, ge=-180, le=180, description="the Earth's centre "
+                                   "from the boresight, along the measuring axis (+: its "
+                                   "image towards higher pixels)")
+    earth_radius_deg: float = Field(64.3, gt=0, lt=90, description="angular radius (64.3 "
+                                    "deg at 700 km altitude)")
 
     @model_validator(mode="after")
     def _window(self) -> Stray:

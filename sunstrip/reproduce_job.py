@@ -33,12 +33,13 @@ class Plan:
     realizations: int
     sweep_realizations: int
     fine_realizations: int
+    coupling_grid: int
 
 
 FULL = Plan(sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizations=1000,
-            sweep_realizations=4, fine_realizations=50)
+            sweep_realizations=4, fine_realizations=50, coupling_grid=31)
 QUICK = Plan(sweep_spp=64, fixed_spp=1024, s_curve_spp=1024, realizations=500,
-             sweep_realizations=2, fine_realizations=20)
+             sweep_realizations=2, fine_realizations=20, coupling_grid=21)
 
 #: Stage angles (deg) of the random-error case.
 FIXED_ANGLES_DEG = (-0.8, -0.4, 0.0, 0.4, 0.8)
@@ -69,6 +70,8 @@ STRAY_CASES = (
      {"stray.window_ghosts": True}),
     ("housing walls (albedo 0.05; CCD 2 % diffuse)", {},
      {"stray.housing": True, "stray.ccd_scatter": 0.02}),
+    ("Earth (albedo 0.3), its limb 0.5 deg into the field", {},
+     {"stray.earth_albedo": 0.3, "stray.earth_angle_deg": 64.3 - 0.5}),
 )
 #: Dates of the solar-distance case (near perihelion and aphelion).
 SOLAR_DATES = (("perihelion", "2026-01-03"), ("aphelion", "2026-07-04"))
@@ -153,6 +156,24 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                            {"sun.sunspot_area_fraction": frac}), cache,
                                    f"sunspot-{frac:g}")
         spots.append(spotted[3])
+    say("render: both channels over a 2-D stage grid (cross-axis coupling)")
+    m2 = plan.coupling_grid
+    two = replace(_sweep(scene, sw.start_deg, sw.stop_deg, m2, plan.sweep_spp, seed + 7), {
+        "ccd.channels": "xy", "sweep.cross_start_deg": sw.start_deg,
+        "sweep.cross_stop_deg": sw.stop_deg, "sweep.cross_count": m2})
+    two_out = cache / f"two-axis-{config_hash(two)[:12]}"
+    if existing_hash(two_out) != config_hash(two):
+        run_render(two, two_out, force=True)
+    from sunstrip.exr_stream import read_channel
+
+    two_x, _ = read_channel(two_out / "frames.exr", "irradiance")
+    two_y, _ = read_channel(two_out / "frames.exr", "irradiance_y")
+    stage2, cross2 = two.sweep.grid_rad()
+    from validation.two_axis import coupling_study
+
+    coupling = coupling_study(np.stack([np.asarray(two_x), np.asarray(two_y)], axis=1), stage2,
+                              cross2, count=m2, cross_count=m2,
+                              pixel_angle_arcsec=scene.pixel_angle_arcsec)
     say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
     fine_irr, fine_angle = cached_render(
         _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
@@ -234,7 +255,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
         asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
         tolerances=tol, solar=solar, spectral=spectral, ghost=ghost,
-        sunspot_rendered=sunspot_rendered,
+        sunspot_rendered=sunspot_rendered, coupling=coupling,
         fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())

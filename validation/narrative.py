@@ -62,6 +62,7 @@ def narrative(r, m: dict) -> list:
     out += _solar(r)
     out += _band(r, px)
     out += _ghost(r, px)
+    out += _coupling(r)
     out.append(Heading("Provenance"))
     s = r.scene
     out.append(Paragraph(
@@ -269,7 +270,26 @@ def _ghost(r, px) -> list:
                       "that crossed a focus again, the housing's scatter) moves the "
                       "unthresholded centroid towards the axis and vanishes under the "
                       "threshold; the window's ghosts, displaced but nearly focused, pass "
-                      "it. Earth's albedo is not rendered yet; the analytic gradient above "
-                      "stands in."),
+                      "it. The Earth is the rendered variant of the gradient case: a "
+                      "Lambertian disc of radiance albedo x E_sun / pi whose limb lies "
+                      "inside the field; outside it, it sends no direct light to the array."),
             Table(("stray light", "threshold", *(f"{a:g} deg" for a in angles)),
                   tuple(rows))]
+
+
+def _coupling(r) -> list:
+    c = r.coupling
+    rows = []
+    for label, name in (("reading moves with the other angle", "shift"),
+                        ("error after the 1-D calibration", "error_1d"),
+                        ("error after the 2-D calibration", "error_2d")):
+        rows.append((label, *(_f(c.worst(f"{name}_{ax}", w)) for w in (None, 0.9)
+                              for ax in ("x", "y"))))
+    n = len(c.stage_deg)
+    return [Heading("Two axes: cross-axis coupling"),
+            Paragraph(f"Both channels over a {n} x {n} stage grid (projected-angle stage). "
+                      "Worst values in arcsec; the 2-D (piecewise-bilinear) calibration is "
+                      "fitted on a checkerboard half of the grid and scored on the other "
+                      "half."),
+            Table(("", "x", "y", "x, within 0.9 deg", "y, within 0.9 deg"), tuple(rows)),
+            Image("coupling.png", "coupling and the errors after 1-D and 2-D calibration")]

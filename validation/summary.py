@@ -21,7 +21,7 @@ from validation import figures
 from validation.budget import EDGE_MAX_ERROR_PX, eq4_sigma_px, profile_stats
 from validation.cases import Asymmetry, FixedError, Invariance, MethodError, RandomErrorPoint
 from validation.experiment import Experiment
-from validation.plots import save_figure
+from validation.plots import coupling_figure, save_figure
 from validation.report import Heading, Table, to_html, to_markdown
 
 ARCSEC = ARCMIN / 60
@@ -58,6 +58,7 @@ class Results:
     spectral: object
     ghost: object
     sunspot_rendered: np.ndarray
+    coupling: object
     fixed_profile: np.ndarray
     wall_s: float
 
@@ -223,6 +224,7 @@ def write_report(r: Results, out: Path) -> Document:
         "fixed_error.png": figures.fixed_error_figure(r.fixed),
         "invariance.png": figures.invariance_figure(r.invariance, px),
         "asymmetry.png": figures.asymmetry_figure(r.asymmetry, px),
+        "coupling.png": coupling_figure(r.coupling, title="cross-axis coupling"),
     }
     for name, fig in figs.items():
         save_figure(fig, out / name)

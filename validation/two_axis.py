@@ -25,11 +25,11 @@ class Coupling:
         y channel the cross angle)
     shift_x, shift_y : how far each channel's reading moves with the *other* angle,
         against its reading at the other angle's zero (pixels converted to arcsec)
-    error_1d_x, error_1d_y : each angle's error after a one-axis calibration fitted at the
-        other angle's zero
-    error_2d_x, error_2d_y : the same after the 2-D (piecewise-bilinear) calibration,
-        fitted on half the grid (a checkerboard) and scored on the other half (NaN on the
-        fitting half)
+    error_1d_x, error_1d_y : each angle's error after a one-axis calibration fitted on
+        the row at the other angle's zero
+    error_2d_x, error_2d_y : the same after the 2-D (piecewise-bilinear) calibration
+    Both are fitted on half the grid (a checkerboard) and scored on the other half (NaN on
+    the fitting half), so they compare out of sample.
     """
 
     stage_deg: np.ndarray
@@ -65,8 +65,9 @@ def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndar
     """
     if frames.ndim != 3 or frames.shape[1] != 2:
         raise ValueError("coupling_study needs the frames of a two-axis render (n, 2, n_px)")
-    if cross_count < 3 or count < 3:
-        raise ValueError("coupling_study needs at least a 3 x 3 grid")
+    if cross_count < 9 or count < 9:
+        raise ValueError("coupling_study needs at least a 9 x 9 grid (a checkerboard half "
+                         "of the zero row and column must calibrate)")
     shape = (cross_count, count)
     pos = threshold_centroid(frames, threshold_fraction=threshold_fraction).position_px
     x, y = pos[:, 0].reshape(shape), pos[:, 1].reshape(shape)
@@ -75,13 +76,23 @@ def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndar
     i0 = int(np.argmin(np.abs(a[0])))         # the stage angle nearest zero
     shift_x = (x - x[j0][None, :]) * pixel_angle_arcsec
     shift_y = (y - y[:, i0][:, None]) * pixel_angle_arcsec
-    cal_x = fit_calibration(x[j0], a[j0])
-    cal_y = fit_calibration(y[:, i0], b[:, i0])
-    e1x = (cal_x(x) - a) / ARCSEC
-    e1y = (cal_y(y) - b) / ARCSEC
-    fit = (np.add.outer(np.arange(shape[0]), np.arange(shape[1])) % 2) == 0
-    c2x = fit_calibration_2d(x[fit], y[fit], a[fit], along="x")
-    c2y = fit_calibration_2d(x[fit], y[fit], b[fit], along="y")
+    # both calibrations are fitted on a checkerboard half of the grid (the 1-D one on the
+    # row at the other angle's zero) and scored on the other half: out of sample alike
+    fit = (np.add.outer(np.arange(shape[0]) - j0, np.arange(shape[1]) - i0) % 2) == 0
+    # on a grid coarser than the 5' segments, the 1-D table's knots are its own points
+    xs, ys = x[j0][fit[j0]], y[:, i0][fit[:, i0]]
+    cal_x = fit_calibration(xs, a[j0][fit[j0]], knots_px=np.unique(xs))
+    cal_y = fit_calibration(ys, b[:, i0][fit[:, i0]], knots_px=np.unique(ys))
+    e1x = np.where(fit, np.nan, (cal_x(x) - a) / ARCSEC)
+    e1y = np.where(fit, np.nan, (cal_y(y) - b) / ARCSEC)
+    # knots no closer than the grid step: a checkerboard half still fills every column
+    step = max(np.ptp(a[0]) / (count - 1), np.ptp(b[:, 0]) / (cross_count - 1))
+    own = max(5 * ARCMIN, 1.01 * step)
+    cross = max(20 * ARCMIN, 2.5 * step)
+    c2x = fit_calibration_2d(x[fit], y[fit], a[fit], along="x", segment_rad=own,
+                             cross_segment_rad=cross)
+    c2y = fit_calibration_2d(x[fit], y[fit], b[fit], along="y", segment_rad=own,
+                             cross_segment_rad=cross)
     e2x = np.where(fit, np.nan, (c2x(x, y) - a) / ARCSEC)
     e2y = np.where(fit, np.nan, (c2y(x, y) - b) / ARCSEC)
     return Coupling(np.rad2deg(a[0]), np.rad2deg(b[:, 0]), shift_x, shift_y, e1x, e1y, e2x,

@@ -98,3 +98,26 @@ def test_housing_scatter_scales_with_the_albedos_and_is_batch_independent(preset
     alone = StripTracer(base).render(angles[1:2], np.arange(1, 2))
     assert np.array_equal(alone[0], one[1])
     assert abs(centroid_px(one)[1] - centroid_px(clean)[1]) < 1e-3   # symmetric on axis
+
+
+def test_earth_albedo_lights_the_array_as_a_lambertian_sky(preset):
+    angles = np.deg2rad([-0.5, 0.5])
+    clean = StripTracer(preset).render(angles, np.arange(2))
+    away = StripTracer(replace(preset, {"stray.earth_albedo": 0.3,
+                                        "stray.earth_angle_deg": 66.0})).render(
+        angles, np.arange(2))
+    assert np.array_equal(away, clean)        # the limb 1.7 deg out: no direct light
+    half = replace(preset, {"stray.earth_albedo": 0.3, "stray.earth_angle_deg": 64.3})
+    lit = StripTracer(half).render(angles, np.arange(2))
+    background = (lit - clean)[:, -12:].mean()
+    # a uniform sky filling the lens as seen from the row: E = T L (D / d) (L_lens / d)
+    g = half.lens
+    n = g.index_at(half.sun.wavelength_nm)
+    radiance = 0.3 * half.sun.spectral_irradiance_w_m2_nm / np.pi
+    expected = ((1 - ((n - 1) / (n + 1)) ** 2) ** 2 * radiance * g.aperture_mm
+                / half.ccd_distance_mm * g.length_mm / (half.ccd_distance_mm
+                                                        + g.center_thickness_mm))
+    assert background == pytest.approx(expected, rel=0.1)
+    assert np.abs((lit - clean)[:, :12]).max() == 0.0   # the other half stays dark
+    alone = StripTracer(half).render(angles[1:], np.arange(1, 2))
+    assert np.array_equal(alone[0], lit[1])

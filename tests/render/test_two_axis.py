@@ -44,12 +44,12 @@ def test_frames_are_orthonormal_and_reduce_to_single_axis():
 
 
 def test_cross_axis_coupling_is_small_and_zero_at_zero(preset):
-    scene = replace(preset, {"ccd.channels": "xy", "sweep.count": 5, "sweep.cross_count": 5,
+    scene = replace(preset, {"ccd.channels": "xy", "sweep.count": 9, "sweep.cross_count": 9,
                              "sweep.cross_start_deg": -1.2, "sweep.cross_stop_deg": 1.2})
     stage, cross = scene.sweep.grid_rad()
     frames = render_sweep(scene)
-    c = coupling_study(frames, stage, cross, count=5, cross_count=5,
+    c = coupling_study(frames, stage, cross, count=9, cross_count=9,
                        pixel_angle_arcsec=scene.pixel_angle_arcsec)
-    assert c.shift_x.shape == (5, 5) and np.all(c.shift_x[2] == 0)
+    assert c.shift_x.shape == (9, 9) and np.all(c.shift_x[4] == 0)
     assert 0 < c.worst("shift_x") < 2.0                     # arcsec
     assert c.worst("shift_y", within_deg=0.9) < 1.0
