@@ -66,16 +66,18 @@ class FixedPattern:
     dark_e: np.ndarray
 
 
-def fixed_pattern(detector: Detector, n_pixels: int) -> FixedPattern:
+def fixed_pattern(detector: Detector, n_pixels: int, channel: int = 0) -> FixedPattern:
     """Draw the sensor's PRNU and dark-signal maps from ``detector.sensor_seed``.
 
     Notes
     -----
     PRNU_i = 1 + s_p z_i and D_i = I_d t (1 + s_d z'_i), z, z' standard normal from
     ``SeedSequence(sensor_seed, (3,))``, clipped at 0. The PRNU draws come first, so
-    changing the dark parameters leaves the PRNU map as it was.
+    changing the dark parameters leaves the PRNU map as it was. A two-axis head's y
+    channel (``channel = 1``) is another CCD: ``SeedSequence(sensor_seed, (3, 1))``.
     """
-    rng = np.random.default_rng(np.random.SeedSequence(detector.sensor_seed, spawn_key=(3,)))
+    key = (3, channel) if channel else (3,)
+    rng = np.random.default_rng(np.random.SeedSequence(detector.sensor_seed, spawn_key=key))
     prnu = np.clip(1.0 + detector.prnu_sigma * rng.standard_normal(n_pixels), 0.0, None)
     mean_dark = detector.dark_current_e_per_s * detector.exposure_time_ms * 1e-3
     dark = mean_dark * np.clip(1.0 + detector.dark_nonuniformity_sigma
@@ -109,9 +111,10 @@ class Conversion:
 
 
 def conversion(detector: Detector, ccd: Ccd, wavelength_nm: float,
-               pattern: FixedPattern | None = None) -> Conversion:
-    """The chain's constants for one sensor instance (default: the detector's own pattern)."""
-    pattern = pattern or fixed_pattern(detector, ccd.n_pixels)
+               pattern: FixedPattern | None = None, channel: int = 0) -> Conversion:
+    """The chain's constants for one sensor instance (default: the detector's own pattern,
+    of the x channel's CCD or, ``channel = 1``, of the y channel's)."""
+    pattern = pattern or fixed_pattern(detector, ccd.n_pixels, channel)
     g = detector.gain_e_per_dn
     k = electrons_per_irradiance(detector, ccd, wavelength_nm)
     paper = None

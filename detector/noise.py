@@ -19,15 +19,17 @@ from detector.model import Conversion, digitise, noise_sigma_dn, signal_dn
 FRAME_BLOCK = 256
 
 
-def block_generator(noise_seed: int, block: int, realization: int) -> np.random.Generator:
-    """The generator of frame block ``block``, realization ``realization``."""
-    return np.random.Generator(np.random.SFC64(
-        np.random.SeedSequence(noise_seed, spawn_key=(2, block, realization))))
+def block_generator(noise_seed: int, block: int, realization: int,
+                    channel: int = 0) -> np.random.Generator:
+    """The generator of frame block ``block``, realization ``realization`` (and, for a
+    two-axis head's y channel, ``channel = 1``: a stream of its own)."""
+    key = (2, block, realization) + ((channel,) if channel else ())
+    return np.random.Generator(np.random.SFC64(np.random.SeedSequence(noise_seed, spawn_key=key)))
 
 
 def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, block: int,
-                 realizations: int, out: tuple[np.ndarray, np.ndarray] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 realizations: int, out: tuple[np.ndarray, np.ndarray] | None = None,
+                 channel: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Expose the frames of one block.
 
     Parameters
@@ -38,6 +40,8 @@ def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, b
     noise_seed, block, realizations : int
     out : (dn, flags), optional
         Integer arrays (n, realizations, n_pixels) to fill, e.g. views of file rows.
+    channel : int
+        0 for the x channel, 1 for a two-axis head's y channel (its own noise stream).
 
     Returns
     -------
@@ -56,7 +60,7 @@ def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, b
     level0 = signal + np.float32(conv.bias_dn + 0.5)
     z = np.empty((FRAME_BLOCK, n_pix), np.float32)
     for r in range(realizations):
-        rng = block_generator(noise_seed, block, r)
+        rng = block_generator(noise_seed, block, r, channel)
         if conv.poisson:
             # always a full block of draws, so frame f's stream does not depend on n
             mean_e = np.zeros((FRAME_BLOCK, n_pix))

@@ -297,6 +297,7 @@ def calibrate(
     threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
     kind: Annotated[str, typer.Option(help="piecewise_linear or spline")] = "piecewise_linear",
     segment_arcmin: Annotated[float, typer.Option(help="segment length (arcmin)")] = 5.0,
+    channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
     from sunstrip.dataset import atomic_write_json
@@ -307,7 +308,8 @@ def calibrate(
     if not segment_arcmin > 0:
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0")
     spec = _spec(estimator, threshold_fraction, threshold)
-    cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin)
+    cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin,
+                        channel=channel)
     atomic_write_json(out, cal)
     meta = cal["meta"]
     console.print(f"wrote {out}: {kind}, {len(cal['knots_px']) - 1} segments of "
@@ -328,6 +330,7 @@ def reduce(
     threshold_fraction: Annotated[float | None, typer.Option(
         help="threshold as a fraction of each strip's peak (default 0.1)")] = None,
     threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
+    channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
 ):
     """Reduce every strip of RUN_DIR to an angle: OUT.csv (truth, measured, error, flag)."""
     from centroid.registry import EstimatorSpec
@@ -342,7 +345,10 @@ def reduce(
         if calibration is not None and calibration.meta.get("estimator") != spec.to_dict():
             raise UsageError(f"--estimator: {spec.name} with these settings differs from the "
                              f"calibration's {calibration.meta.get('estimator')}")
-    stats = run_reduce(run_dir, spec, calibration, out)
+    if calibration is not None and calibration.meta.get("channel", "x") != channel:
+        raise UsageError(f"--channel: {channel} but the calibration is of channel "
+                         f"{calibration.meta.get('channel', 'x')}")
+    stats = run_reduce(run_dir, spec, calibration, out, channel)
     console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}), "
                   f"{stats['valid']} valid; error {stats['rms_error_arcsec']:.3f}\" rms, "
                   f"{stats['max_abs_error_arcsec']:.3f}\" max, 3 sigma "

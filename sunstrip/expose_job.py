@@ -37,6 +37,8 @@ from sunstrip.exr_stream import ExrRows, ExrRowWriter
 from sunstrip.render_job import FRAMES, MANIFEST, load_dataset
 
 EXPOSED = "exposed.exr"
+#: Channel-name suffixes: the x channel's names have none, the y channel's "_y".
+CHANNEL_SUFFIX = ("", "_y")
 FLAG_NOTE = f"flags bits: {FULL_WELL} full well, {ADC_HIGH} ADC clipped high, {ADC_LOW} low"
 
 
@@ -68,7 +70,9 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     t0 = time.perf_counter()
     manifest, frames = load_dataset(out)
     scene = _scene(manifest, detector, detector_source)
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    two_axis = scene.ccd.channels == "xy"
+    convs = [conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
+             for c in range(2 if two_axis else 1)]
     n_frames, n_pix = frames.shape
     attrs = {"sunstrip_config_hash": manifest["config_hash"],
              "sunstrip_detector_hash": detector_hash(scene),
@@ -78,11 +82,13 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     blocks = list(range(-(-n_frames // FRAME_BLOCK)))
     if on_start:
         on_start(n_frames)
-    writer = ExrRowWriter(out / EXPOSED, n_pix, n_frames * realizations,
-                          {"dn": np.uint32, "flags": np.uint32}, attrs)
+    names = {f"{kind}{suffix}": np.uint32 for kind in ("dn", "flags")
+             for suffix in CHANNEL_SUFFIX[:len(convs)]}
+    writer = ExrRowWriter(out / EXPOSED, n_pix, n_frames * realizations, names, attrs)
     try:
         target = writer.allocate()
-        tasks = [(str(out / FRAMES), target, conv, noise_seed, b, realizations) for b in blocks]
+        tasks = [(str(out / FRAMES), target, convs, noise_seed, b, realizations)
+                 for b in blocks]
         n_workers = max(1, min(workers or mp.cpu_count(), len(blocks)))
         if n_workers == 1:
             done = map(_expose_task, tasks)
@@ -102,7 +108,8 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         "detector_hash": detector_hash(scene), "noise_seed": noise_seed,
         "realizations": realizations, "frame_block": FRAME_BLOCK,
         "electrons_per_dn": scene.detector.gain_e_per_dn,
-        "channels": {"dn": "DN (uint32)", "flags": FLAG_NOTE},
+        "channels": {name: ("DN (uint32)" if name.startswith("dn") else FLAG_NOTE)
+                     for name in names},
         "wall_time_s": round(wall, 3),
         "strips_per_s": round(n_frames * realizations / wall, 1),
     }
@@ -121,21 +128,25 @@ def _scene(manifest: dict, detector: dict | None, source: str) -> Scene:
 
 
 def _expose_task(task) -> int:
-    frames_path, target, conv, noise_seed, block, k = task
-    frames = ExrRows(frames_path)["irradiance"]
-    lo, hi = block * FRAME_BLOCK, min((block + 1) * FRAME_BLOCK, frames.shape[0])
+    frames_path, target, convs, noise_seed, block, k = task
+    rows_in = ExrRows(frames_path)
+    lo = block * FRAME_BLOCK
+    hi = min((block + 1) * FRAME_BLOCK, rows_in.height)
     n = hi - lo
     rows = target.empty_rows(lo * k, n * k)
-    n_pix = frames.shape[1]
-    expose_block(np.asarray(frames[lo:hi]), conv, noise_seed=noise_seed, block=block,
-                 realizations=k, out=(rows["dn"].reshape(n, k, n_pix),
-                                      rows["flags"].reshape(n, k, n_pix)))
+    n_pix = rows_in.width
+    for channel, (conv, suffix) in enumerate(zip(convs, CHANNEL_SUFFIX, strict=False)):
+        irradiance = np.asarray(rows_in["irradiance" + suffix][lo:hi])
+        expose_block(irradiance, conv, noise_seed=noise_seed, block=block, realizations=k,
+                     channel=channel, out=(rows["dn" + suffix].reshape(n, k, n_pix),
+                                           rows["flags" + suffix].reshape(n, k, n_pix)))
     target.write(rows)
     return n
 
 
-def load_exposed(out: Path) -> tuple[dict, np.ndarray, np.ndarray]:
-    """Manifest, DN frames (n_frames, K, n_pixels) and flags of an exposed run directory."""
+def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.ndarray]:
+    """Manifest, DN frames (n_frames, K, n_pixels) and flags of an exposed run directory
+    (``channel`` "y": a two-axis head's y channel)."""
     manifest, _ = load_dataset(out)
     info = manifest.get("exposure")
     if not info:
@@ -148,7 +159,19 @@ def load_exposed(out: Path) -> tuple[dict, np.ndarray, np.ndarray]:
     if rows.height != shape[0] * k or rows.width != n_pix:
         raise DatasetError(f"{out / EXPOSED}: {rows.height} x {rows.width} does not match "
                            f"the manifest ({shape[0]} frames x {k} x {n_pix})")
-    return manifest, rows["dn"].reshape(shape), rows["flags"].reshape(shape)
+    suffix = channel_suffix(channel, manifest)
+    return manifest, rows["dn" + suffix].reshape(shape), rows["flags" + suffix].reshape(shape)
+
+
+def channel_suffix(channel: str, manifest: dict) -> str:
+    """"" for the x channel, "_y" for the y channel of a two-axis dataset (else an error)."""
+    if channel == "x":
+        return ""
+    if channel != "y":
+        raise DatasetError(f"--channel: {channel!r} is not x or y")
+    if manifest["scene"]["ccd"].get("channels") != "xy":
+        raise DatasetError("--channel: y needs a two-axis dataset (ccd.channels = \"xy\")")
+    return "_y"
 
 
 def read_detector_table(path: Path) -> dict:

@@ -20,8 +20,9 @@ from centroid.calibration import ARCMIN, Calibration, fit_calibration
 from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
 from sunstrip.dataset import DatasetError, atomic_write_bytes
-from sunstrip.expose_job import EXPOSED, load_exposed
-from sunstrip.render_job import load_dataset
+from sunstrip.expose_job import EXPOSED, channel_suffix, load_exposed
+from sunstrip.exr_stream import read_channel
+from sunstrip.render_job import FRAMES, load_dataset
 
 ARCSEC = ARCMIN / 60
 
@@ -41,27 +42,34 @@ def reference_from_frames(frames: np.ndarray) -> Reference:
     return Reference(template_from_strips(frames[ok], centre), frames[ok][mid], float(centre[mid]))
 
 
-def measure(out: Path, spec: EstimatorSpec):
-    """Positions (n_frames, K) and flags of every strip, the truth angles (rad), the source."""
+def measure(out: Path, spec: EstimatorSpec, channel: str = "x"):
+    """Positions (n_frames, K) and flags of every strip, the truth angles (rad), the source.
+
+    ``channel`` "y" reads a two-axis dataset's y channel, whose truth is the cross angle.
+    """
     manifest, frames = load_dataset(out)
+    suffix = channel_suffix(channel, manifest)
+    if suffix:
+        frames, _ = read_channel(out / FRAMES, "irradiance" + suffix)
     reference = reference_from_frames(frames) if spec.name in NEEDS_REFERENCE else None
     if (out / EXPOSED).exists() and "exposure" in manifest:
-        _, dn, flags = load_exposed(out)
+        _, dn, flags = load_exposed(out, channel)
         strips, saturated, source = np.asarray(dn, np.float32), np.asarray(flags), "exposed"
     else:
         strips, saturated, source = np.asarray(frames)[:, None, :], None, "irradiance"
     est = estimate(spec, strips, saturated=saturated, reference=reference)
-    truth = np.deg2rad(np.asarray(manifest["stage_angle_deg"], dtype=np.float64))
+    key = "cross_angle_deg" if suffix else "stage_angle_deg"
+    truth = np.deg2rad(np.asarray(manifest[key], dtype=np.float64))
     return manifest, est.position_px, est.flag, truth, source
 
 
 def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_linear",
-                  segment_arcmin: float = 5.0) -> dict:
+                  segment_arcmin: float = 5.0, channel: str = "x") -> dict:
     """Fit a calibration to the run's sweep (the mean position over realizations per angle).
 
     Frames flagged (no Sun, truncated, saturated) are left out.
     """
-    manifest, pos, flag, truth, source = measure(out, spec)
+    manifest, pos, flag, truth, source = measure(out, spec, channel)
     valid = flag == 0
     counts = valid.sum(axis=1)
     mean = np.where(counts > 0, np.where(valid, pos, 0.0).sum(axis=1) / np.maximum(counts, 1),
@@ -69,6 +77,7 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
     cal = fit_calibration(mean, truth, segment_rad=segment_arcmin * ARCMIN, kind=kind,
                           meta={"estimator": spec.to_dict(), "source": source,
                                 "run": str(out), "config_hash": manifest["config_hash"],
+                                "channel": channel,
                                 "n_frames_used": int(np.isfinite(mean).sum())})
     return cal.to_dict()
 
@@ -91,9 +100,10 @@ COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_
            "error_arcsec", "position_px", "flag")
 
 
-def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path: Path) -> dict:
+def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path: Path,
+               channel: str = "x") -> dict:
     """Angles of every strip to ``csv_path``; returns summary statistics (arcsec)."""
-    manifest, pos, flag, truth, source = measure(out, spec)
+    manifest, pos, flag, truth, source = measure(out, spec, channel)
     scene = manifest["scene"]
     if cal is None:
         angle = position_to_angle(pos, pitch_um=scene["ccd"]["pitch_um"],
@@ -105,8 +115,10 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
     err = (angle - truth[:, None]) / ARCSEC
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    deg = np.asarray(manifest["stage_angle_deg"], dtype=np.float64)
+    # the y channel measures the cross angle: its column says so
+    w.writerow(COLUMNS if channel == "x" else
+               tuple("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
+    deg = np.rad2deg(truth)
     for f in range(n):
         for r in range(k):
             p = pos[f, r]

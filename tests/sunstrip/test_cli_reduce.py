@@ -86,3 +86,36 @@ def test_bad_input_is_one_line(run, tmp_path, args, needle):
     result = runner.invoke(app, [a.format(run=run, tmp=tmp_path) for a in args])
     assert result.exit_code == 2
     assert needle in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def test_two_axis_dataset_reduces_both_channels(tmp_path):
+    out = tmp_path / "two"
+    result = runner.invoke(app, ["render", "feng1987_2axis", "--out", str(out), "--spp", "16",
+                                 "--angles-deg", "-0.9:0.9:37"])
+    assert result.exit_code == 0, result.output
+    assert runner.invoke(app, ["expose", str(out), "--realizations", "2"]).exit_code == 0
+    from sunstrip.expose_job import load_exposed
+
+    _, dn_x, _ = load_exposed(out, "x")
+    _, dn_y, _ = load_exposed(out, "y")
+    assert dn_x.shape == dn_y.shape and not np.array_equal(dn_x, dn_y)
+    for channel in ("x", "y"):
+        cal = tmp_path / f"cal_{channel}.json"
+        result = runner.invoke(app, ["calibrate", str(out), "--out", str(cal),
+                                     "--channel", channel])
+        assert result.exit_code == 0, result.output
+        csv_path = tmp_path / f"angles_{channel}.csv"
+        result = runner.invoke(app, ["reduce", str(out), "--cal", str(cal), "--out",
+                                     str(csv_path), "--channel", channel])
+        assert result.exit_code == 0, result.output
+        rows = _rows(csv_path)
+        angle_key = "stage_angle_deg" if channel == "x" else "cross_angle_deg"
+        assert angle_key in rows[0] and len(rows) == 37 * 31 * 2
+        err = np.array([float(r["error_arcsec"]) for r in rows if r["flag"] == "0"])
+        assert np.sqrt(np.mean(err**2)) < 10.0
+    wrong = runner.invoke(app, ["reduce", str(out), "--cal", str(tmp_path / "cal_x.json"),
+                                "--out", str(tmp_path / "a.csv"), "--channel", "y"])
+    assert wrong.exit_code == 2 and "--channel" in wrong.output
+    single = runner.invoke(app, ["reduce", str(tmp_path / "two"), "--out",
+                                 str(tmp_path / "b.csv"), "--channel", "z"])
+    assert single.exit_code == 2 and "--channel" in single.output
