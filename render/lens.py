@@ -150,69 +150,62 @@ class WindowGeometry:
         return self.gap_mm + self.thickness_mm
 
 
+def _quads(faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, normals, triangles of flat quads (4 corners, one normal each); each quad
+    has its own vertices, its two triangles are consecutive and wound to its normal."""
+    pos = np.array([p for corners, _ in faces for p in corners], dtype=float)
+    nrm = np.array([n for corners, n in faces for _ in corners], dtype=float)
+    tri = np.array([t for k in range(len(faces))
+                    for t in ([4 * k, 4 * k + 1, 4 * k + 2], [4 * k, 4 * k + 2, 4 * k + 3])])
+    return pos, nrm, _wind_outwards(pos, nrm, tri).astype(np.uint32)
+
+
 def window_arrays(w: WindowGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions, normals, triangles of the plate: each face its own vertices and normal."""
     x, y, z0, z1 = w.width_mm / 2, w.length_mm / 2, w.gap_mm, w.top_z_mm
-    faces = [  # (corner points, outward normal)
+    return _quads([  # (corner points, outward normal)
         ([(-x, -y, z1), (x, -y, z1), (x, y, z1), (-x, y, z1)], (0, 0, 1)),
         ([(-x, -y, z0), (x, -y, z0), (x, y, z0), (-x, y, z0)], (0, 0, -1)),
         ([(-x, -y, z0), (-x, y, z0), (-x, y, z1), (-x, -y, z1)], (-1, 0, 0)),
         ([(x, -y, z0), (x, y, z0), (x, y, z1), (x, -y, z1)], (1, 0, 0)),
         ([(-x, -y, z0), (x, -y, z0), (x, -y, z1), (-x, -y, z1)], (0, -1, 0)),
         ([(-x, y, z0), (x, y, z0), (x, y, z1), (-x, y, z1)], (0, 1, 0)),
-    ]
-    pos = np.array([p for corners, _ in faces for p in corners], dtype=float)
-    nrm = np.array([n for corners, n in faces for _ in corners], dtype=float)
-    tri = np.array([[4 * k, 4 * k + 1, 4 * k + 2] for k in range(6)]
-                   + [[4 * k, 4 * k + 2, 4 * k + 3] for k in range(6)])
-    order = np.argsort(np.r_[np.arange(6), np.arange(6)], kind="stable")
-    tri = _wind_outwards(pos, nrm, tri[order])
-    return pos, nrm, tri.astype(np.uint32)
+    ])
+
+
+def _mitsuba_mesh(name: str, pos, nrm, tri, bsdf):
+    """A ``mitsuba.Mesh`` from numpy vertices, normals and triangles, carrying ``bsdf``."""
+    mi = mitsuba()
+    import drjit as dr
+
+    props = mi.Properties()
+    props["bsdf"] = bsdf
+    mesh = mi.Mesh(name, len(pos), len(tri), props=props, has_vertex_normals=True)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = dr.ravel(mi.Point3f(*(pos.T.astype(np.float32))))
+    params["vertex_normals"] = dr.ravel(mi.Normal3f(*(nrm.T.astype(np.float32))))
+    params["faces"] = dr.ravel(mi.Vector3u(*tri.T))
+    params.update()
+    return mesh
 
 
 def housing_mesh(half_width_mm: float, length_mm: float, top_z_mm: float, bsdf):
     """The housing's four walls (x = +-w from the CCD plane to the lens, y = +-L/2) as a
     ``mitsuba.Mesh`` carrying ``bsdf``; normals face into the cavity."""
-    mi = mitsuba()
-    import drjit as dr
-
     x, y, z = half_width_mm, length_mm / 2, top_z_mm
-    walls = [([(-x, -y, 0), (-x, y, 0), (-x, y, z), (-x, -y, z)], (1, 0, 0)),
-             ([(x, -y, 0), (x, y, 0), (x, y, z), (x, -y, z)], (-1, 0, 0)),
-             ([(-x, -y, 0), (x, -y, 0), (x, -y, z), (-x, -y, z)], (0, 1, 0)),
-             ([(-x, y, 0), (x, y, 0), (x, y, z), (-x, y, z)], (0, -1, 0))]
-    pos = np.array([p for corners, _ in walls for p in corners], dtype=float)
-    nrm = np.array([n for corners, n in walls for _ in corners], dtype=float)
-    tri = np.array([[4 * k, 4 * k + 1, 4 * k + 2] for k in range(4)]
-                   + [[4 * k, 4 * k + 2, 4 * k + 3] for k in range(4)])
-    tri = _wind_outwards(pos, nrm, tri).astype(np.uint32)
-    props = mi.Properties()
-    props["bsdf"] = bsdf
-    mesh = mi.Mesh("housing", len(pos), len(tri), props=props, has_vertex_normals=True)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = dr.ravel(mi.Point3f(*(pos.T.astype(np.float32))))
-    params["vertex_normals"] = dr.ravel(mi.Normal3f(*(nrm.T.astype(np.float32))))
-    params["faces"] = dr.ravel(mi.Vector3u(*tri.T))
-    params.update()
-    return mesh
+    pos, nrm, tri = _quads([
+        ([(-x, -y, 0), (-x, y, 0), (-x, y, z), (-x, -y, z)], (1, 0, 0)),
+        ([(x, -y, 0), (x, y, 0), (x, y, z), (x, -y, z)], (-1, 0, 0)),
+        ([(-x, -y, 0), (x, -y, 0), (x, -y, z), (-x, -y, z)], (0, 1, 0)),
+        ([(-x, y, 0), (x, y, 0), (x, y, z), (-x, y, z)], (0, -1, 0))])
+    return _mitsuba_mesh("housing", pos, nrm, tri, bsdf)
 
 
 def lens_mesh(geom: LensGeometry, bsdf, window: WindowGeometry | None = None):
     """A ``mitsuba.Mesh`` of the lens (and the CCD window) carrying ``bsdf``."""
-    mi = mitsuba()
-    import drjit as dr
-
     pos, nrm, tri = lens_arrays(geom)
     if window is not None:
         wp, wn, wt = window_arrays(window)
         tri = np.concatenate([tri, wt + len(pos)]).astype(np.uint32)
         pos, nrm = np.concatenate([pos, wp]), np.concatenate([nrm, wn])
-    props = mi.Properties()
-    props["bsdf"] = bsdf
-    mesh = mi.Mesh("lens", len(pos), len(tri), props=props, has_vertex_normals=True)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = dr.ravel(mi.Point3f(*(pos.T.astype(np.float32))))
-    params["vertex_normals"] = dr.ravel(mi.Normal3f(*(nrm.T.astype(np.float32))))
-    params["faces"] = dr.ravel(mi.Vector3u(*tri.T))
-    params.update()
-    return mesh
+    return _mitsuba_mesh("lens", pos, nrm, tri, bsdf)

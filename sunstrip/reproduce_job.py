@@ -15,12 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
+from centroid.estimators import threshold_centroid
 from detector.model import conversion
 from detector.noise import expose_frames
+from render.sun import disc_model
+from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from scenes.schema import Scene
 from sunstrip.dataset import atomic_write_bytes, atomic_write_json
+from sunstrip.exr_stream import read_channel
 from sunstrip.render_job import existing_hash, load_dataset, run_render
+from validation import cases, experiment, summary, tolerances
+from validation.two_axis import coupling_study
 
 
 @dataclass(frozen=True)
@@ -86,20 +92,23 @@ def _sweep(scene: Scene, start_deg: float, stop_deg: float, count: int, spp: int
                    source="reproduce")
 
 
-def cached_render(scene: Scene, cache: Path, label: str) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (n, n_pixels) and truth angles (rad) of ``scene``, rendered once per hash."""
+def cached_run(scene: Scene, cache: Path, label: str) -> Path:
+    """The run directory of ``scene`` under ``cache``, rendered once per config hash."""
     out = cache / f"{label}-{config_hash(scene)[:12]}"
     if existing_hash(out) != config_hash(scene):
         run_render(scene, out, force=True)
-    manifest, frames = load_dataset(out)
+    return out
+
+
+def cached_render(scene: Scene, cache: Path, label: str) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (n, n_pixels) and truth angles (rad) of ``scene``, rendered once per hash."""
+    manifest, frames = load_dataset(cached_run(scene, cache, label))
     return np.asarray(frames), np.deg2rad(np.asarray(manifest["stage_angle_deg"]))
 
 
 def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                   step: Callable[[str], None] | None = None) -> dict:
     """Run everything; return the summary (also written to ``out/summary.json``)."""
-    from render.sun import disc_model
-    from validation import cases, experiment, summary, tolerances
 
     t0 = time.perf_counter()
     plan = QUICK if quick else FULL
@@ -161,16 +170,10 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     two = replace(_sweep(scene, sw.start_deg, sw.stop_deg, m2, plan.sweep_spp, seed + 7), {
         "ccd.channels": "xy", "sweep.cross_start_deg": sw.start_deg,
         "sweep.cross_stop_deg": sw.stop_deg, "sweep.cross_count": m2})
-    two_out = cache / f"two-axis-{config_hash(two)[:12]}"
-    if existing_hash(two_out) != config_hash(two):
-        run_render(two, two_out, force=True)
-    from sunstrip.exr_stream import read_channel
-
+    two_out = cached_run(two, cache, "two-axis")
     two_x, _ = read_channel(two_out / "frames.exr", "irradiance")
     two_y, _ = read_channel(two_out / "frames.exr", "irradiance_y")
     stage2, cross2 = two.sweep.grid_rad()
-    from validation.two_axis import coupling_study
-
     coupling = coupling_study(np.stack([np.asarray(two_x), np.asarray(two_y)], axis=1), stage2,
                               cross2, count=m2, cross_count=m2,
                               pixel_angle_arcsec=scene.pixel_angle_arcsec)
@@ -219,15 +222,11 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                            central_radiance=disc.central_radiance,
                            transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2,
                            spot_fractions=SUNSPOT_FRACTIONS)
-    from centroid.estimators import threshold_centroid
-
     c0 = threshold_centroid(fixed_irr[3:4], threshold_fraction=0.1).position_px[0]
     sunspot_rendered = np.array([threshold_centroid(sp[None], threshold_fraction=0.1)
                                  .position_px[0] - c0 for sp in spots])
     solar = cases.solar_distance(cal_irr, cal_angle, distances)
     say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
-    from render.tracer import StripTracer
-
     def render_strips(sc: Scene, angles_rad: np.ndarray) -> np.ndarray:
         return StripTracer(sc, spp=plan.sweep_spp, seed=seed + 6).render(
             angles_rad, np.arange(len(angles_rad)))
