@@ -1,24 +1,34 @@
-"""Benchmark: `sunstrip expose` throughput and memory, against a plain per-frame baseline.
+"""Benchmark: `sunstrip expose` throughput and memory, side by side with its baselines.
 
-Prints, side by side in one run:
+Prints, in one run, on synthetic datasets of N frames x K realizations cycled from real
+rendered strips:
 
-* the streaming exposure (``sunstrip.expose_job.run_expose``, worker processes, memory
-  maps) of a synthetic dataset of N frames x K realizations: strips per second and the
-  peak resident memory of the whole process tree, for two dataset sizes (memory must not
-  grow with the size);
-* the baseline: the textbook per-frame loop, one ``SeedSequence`` and Generator per
-  frame and realization, exact Poisson shot noise plus Gaussian read noise, on a sample of
-  frames.
+* ``expose`` end to end (``sunstrip.expose_job.run_expose``: 2 worker processes, memory
+  maps, the two-part exposed.exr), durable (fsync before the rename, the default) and
+  page-cache only (``durable=False``): strips per second (best and median of the repeats)
+  and the peak resident memory of the process tree, for two dataset sizes (memory must
+  not grow with the size);
+* the disk: the same number of bytes written and fsynced by one ``write`` (the ceiling
+  of any durable writer of that file);
+* the detector alone (no files) on 2 processes;
+* the normal deviates: ``Generator.standard_normal`` (numpy's ziggurat) against
+  :func:`detector.noise.standard_normal` (Box-Muller on raw bits);
+* the textbook per-frame loop: one ``SeedSequence`` and Generator per frame and
+  realization, exact Poisson shot noise plus Gaussian read noise.
 
-Usage: python benchmarks/expose.py [--quick]
+Every timed run starts from a quiet page cache (``os.sync``) and writes a new file.
+
+Usage: python benchmarks/expose.py [--quick] [--repeats R]
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import resource
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -27,12 +37,12 @@ from pathlib import Path
 import numpy as np
 
 from detector.model import conversion
-from detector.noise import FRAME_BLOCK, expose_block
+from detector.noise import FRAME_BLOCK, expose_block, standard_normal
 from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from sunstrip.dataset import atomic_write_json
-from sunstrip.expose_job import run_expose
-from sunstrip.exr_stream import ExrRowWriter
+from sunstrip.expose_job import EXPOSED, run_expose
+from sunstrip.exr_write import ExrRowWriter
 from sunstrip.render_job import FRAMES, MANIFEST, render_manifest
 
 
@@ -46,9 +56,7 @@ def _make_dataset(out: Path, n_frames: int, seed_strips: np.ndarray, scene) -> N
             n = min(65536, n_frames - start)
             idx = np.arange(start, start + n) % len(seed_strips)
             w.write_rows({"irradiance": seed_strips[idx]})
-    angles = np.zeros(n_frames)
-    manifest = render_manifest(scene, h, angles, 0.0)
-    atomic_write_json(out / MANIFEST, manifest)
+    atomic_write_json(out / MANIFEST, render_manifest(scene, h, np.zeros(n_frames), 0.0))
 
 
 def _peak_rss_gib() -> float:
@@ -57,19 +65,41 @@ def _peak_rss_gib() -> float:
     return max(own, kids) / 2**20
 
 
-def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
-    """Per frame and realization: a SeedSequence, a Generator, Poisson + read noise."""
-    det = scene.detector
-    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
-    t0 = time.perf_counter()
-    for f in range(n):
-        rng = np.random.default_rng(np.random.SeedSequence(0, spawn_key=(f, 0)))
-        mean_e = (strips[f % len(strips)] * conv.response_dn + conv.dark_dn) * det.gain_e_per_dn
-        e = rng.poisson(mean_e) + det.read_noise_e * rng.standard_normal(mean_e.size)
-        e = np.minimum(e, det.full_well_e)
-        dn = np.clip(np.rint(det.bias_dn + e / det.gain_e_per_dn), 0, 2**det.adc_bits - 1)
-        dn.astype(np.uint32)
-    return n / (time.perf_counter() - t0)
+def expose_rates(out: Path, k: int, durable: bool, repeats: int) -> tuple[list[float], int]:
+    """Strips/s of each repeat (each into a fresh exposed.exr) and the file's size."""
+    n_frames = None
+    rates, size = [], 0
+    for _ in range(repeats):
+        (out / EXPOSED).unlink(missing_ok=True)
+        os.sync()
+        t0 = time.perf_counter()
+        manifest = run_expose(out, realizations=k, noise_seed=1, workers=2, durable=durable)
+        wall = time.perf_counter() - t0
+        n_frames = manifest["n_frames"]
+        rates.append(n_frames * k / wall)
+        size = (out / EXPOSED).stat().st_size
+    return rates, size
+
+
+def disk_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
+    """Bytes/s of writing ``nbytes`` (random, in 64 MiB writes) and fsyncing them."""
+    block = np.random.default_rng(0).integers(0, 256, 64 << 20, dtype=np.uint8).tobytes()
+    rates = []
+    for _ in range(repeats):
+        path = directory / "disk.bin"
+        path.unlink(missing_ok=True)
+        os.sync()
+        t0 = time.perf_counter()
+        with open(path, "wb") as f:
+            left = nbytes
+            while left > 0:
+                f.write(block[:min(left, len(block))])
+                left -= len(block)
+            f.flush()
+            os.fsync(f.fileno())
+        rates.append(nbytes / (time.perf_counter() - t0))
+        path.unlink()
+    return rates
 
 
 def _compute_task(args) -> int:
@@ -90,46 +120,88 @@ def compute_only_strips_per_s(strips: np.ndarray, scene, n_blocks: int, k: int) 
     return done / (time.perf_counter() - t0)
 
 
+def normal_ns(n: int = FRAME_BLOCK * 150, repeats: int = 300) -> tuple[float, float]:
+    """ns per deviate: numpy's ziggurat (float32) and the Box-Muller of detector.noise."""
+    rng = np.random.Generator(np.random.SFC64(1))
+    z = np.empty(n, np.float32)
+    out = []
+    for draw in (lambda: rng.standard_normal(out=z, dtype=np.float32),
+                 lambda: standard_normal(rng, n, out=z)):
+        draw()
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                draw()
+            best = min(best, (time.perf_counter() - t0) / repeats / n * 1e9)
+        out.append(best)
+    return out[0], out[1]
+
+
+def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
+    """Per frame and realization: a SeedSequence, a Generator, Poisson + read noise."""
+    det = scene.detector
+    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
+    t0 = time.perf_counter()
+    for f in range(n):
+        rng = np.random.default_rng(np.random.SeedSequence(0, spawn_key=(f, 0)))
+        mean_e = (strips[f % len(strips)] * conv.response_dn + conv.dark_dn) * det.gain_e_per_dn
+        e = rng.poisson(mean_e) + det.read_noise_e * rng.standard_normal(mean_e.size)
+        e = np.minimum(e, det.full_well_e)
+        dn = np.clip(np.rint(det.bias_dn + e / det.gain_e_per_dn), 0, 2**det.adc_bits - 1)
+        dn.astype(np.uint32)
+    return n / (time.perf_counter() - t0)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
-    scene = load_scene()
-    scene = replace(scene, {"render.spp": 16})
+    scene = replace(load_scene(), {"render.spp": 16})
     strips = StripTracer(scene).render(np.deg2rad(np.linspace(-1.2, 1.2, 97)), np.arange(97))
-    sizes = [(20_000, 5), (100_000, 10)] if not args.quick else [(4_000, 2), (8_000, 2)]
+    sizes = [(20_000, 5), (200_000, 10)] if not args.quick else [(4_000, 2), (8_000, 2)]
     rows = []
-    tmp = Path(tempfile.mkdtemp(prefix="sunstrip-bench-"))
+    tmp = Path(tempfile.mkdtemp(prefix="sunstrip-bench-", dir=Path.cwd()))
     try:
         for n_frames, k in sizes:
             out = tmp / f"run{n_frames}"
             _make_dataset(out, n_frames, strips, scene)
-            t0 = time.perf_counter()
-            run_expose(out, realizations=k, noise_seed=1)
-            wall = time.perf_counter() - t0
-            size_gib = (out / "exposed.exr").stat().st_size / 2**30
-            rows.append((f"streaming, {n_frames} x {k}", n_frames * k / wall, wall,
-                         _peak_rss_gib(), size_gib))
+            for durable in (True, False):
+                rates, size = expose_rates(out, k, durable, args.repeats)
+                label = "durable" if durable else "page cache"
+                rows.append((f"expose {label}, {n_frames} x {k}", rates, _peak_rss_gib(),
+                             size / 2**30))
+            per_strip = size / (n_frames * k)
+            disk = disk_rates(tmp, size, args.repeats)
+            rows.append((f"disk write+fsync, {size / 2**30:.2f} GiB",
+                         [r / per_strip for r in disk], float("nan"), size / 2**30))
             shutil.rmtree(out)
         n_blocks = 8 if args.quick else 200
-        rate = compute_only_strips_per_s(strips, scene, n_blocks, 10)
-        rows.append((f"detector only, {n_blocks * FRAME_BLOCK} x 10", rate,
-                     n_blocks * FRAME_BLOCK * 10 / rate, float("nan"), float("nan")))
+        rows.append((f"detector only, {n_blocks * FRAME_BLOCK} x 10",
+                     [compute_only_strips_per_s(strips, scene, n_blocks, 10)],
+                     float("nan"), float("nan")))
         n_base = 2_000 if args.quick else 20_000
-        rate = baseline_strips_per_s(strips, scene, n_base)
-        rows.append((f"baseline loop, {n_base} x 1", rate, n_base / rate, float("nan"),
-                     float("nan")))
+        rows.append((f"baseline loop, {n_base} x 1", [baseline_strips_per_s(strips, scene, n_base)],
+                     float("nan"), float("nan")))
+        zig, bm = normal_ns()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print("expose benchmark (2-core machine; strips of 150 pixels; target >= 1e6 strips/s)")
-    print(f"{'contender':<28}{'strips/s':>14}{'wall s':>10}{'peak RSS GiB':>14}{'file GiB':>10}")
-    for name, rate, wall, rss, size in rows:
-        print(f"{name:<28}{rate:>14.4g}{wall:>10.2f}{rss:>14.3f}{size:>10.3f}")
-    print(f"speed-up of streaming over the baseline loop: {rows[1][1] / rows[-1][1]:.1f}x")
-    print("peak RSS is the maximum over this process and its worker processes; the render "
-          "of the seed strips is included in it.\nstreaming = read frames.exr, expose, write "
-          "exposed.exr (dn + flags, 1208 B per strip) and fsync it; detector only = the same "
-          "arithmetic and random draws on 2 processes, no files")
+    print("expose benchmark (strips of 150 pixels; target >= 1e6 strips/s on 2 cores)")
+    print(f"{'contender':<36}{'best /s':>11}{'median /s':>11}{'peak RSS GiB':>14}"
+          f"{'file GiB':>10}")
+    for name, rates, rss, size in rows:
+        print(f"{name:<36}{max(rates):>11.3g}{statistics.median(rates):>11.3g}{rss:>14.3f}"
+              f"{size:>10.3f}")
+    print(f"bytes per strip in exposed.exr: {per_strip:.1f}; the disk row is the disk's "
+          "bandwidth in those strips/s")
+    print(f"normal deviates: numpy ziggurat {zig:.2f} ns, Box-Muller {bm:.2f} ns "
+          f"({zig / bm:.1f}x)")
+    largest_durable = rows[3 * (len(sizes) - 1)][1]
+    print(f"speed-up of durable expose (largest set) over the baseline loop: "
+          f"{max(largest_durable) / max(rows[-1][1]):.0f}x")
+    print("peak RSS is the maximum over this process and its worker processes (the render "
+          "of the seed strips included)")
     return 0
 
 

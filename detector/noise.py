@@ -2,12 +2,25 @@
 
 A ``SeedSequence`` per frame costs ~12-20 us to build on the 2-core machine, which alone
 caps a pipeline at < 1e5 strips/s. Frames are therefore grouped in fixed blocks of
-:data:`FRAME_BLOCK` consecutive frames: block b, realization r draws its normals from
-``Generator(SFC64(SeedSequence(noise_seed, (2, b, r))))``, always a full block's worth,
-frame f taking row f mod FRAME_BLOCK. Every frame's noise is thus a pure function of
-(noise_seed, frame, realization), whatever chunks the data are processed in; frames are
-independent (disjoint stretches of one stream, or different streams), and a different
-realization index gives a different stream.
+:data:`FRAME_BLOCK` consecutive frames, each block with a stream of its own:
+
+* Gaussian shot noise (the default): block b draws from
+  ``Generator(SFC64(SeedSequence(noise_seed, (2, b))))``; realization r takes the r-th
+  stretch of FRAME_BLOCK x n_pixels normal deviates, frame f the row f mod FRAME_BLOCK
+  of it. Every stretch has the same length whatever the data, so frame f, realization r
+  is a pure function of (noise_seed, f, r): the same whatever chunks the frames are
+  processed in and however many realizations are asked (K = 3 gives the first three of
+  K = 10).
+* Exact Poisson shot noise: block b, realization r has its own generator,
+  ``SeedSequence(noise_seed, (2, b, r))`` (a Poisson draw consumes a data-dependent
+  number of bits, so stretches of one stream could not be placed in advance).
+
+A two-axis head's y channel appends ``1`` to these keys: a stream of its own. Frames
+are independent (disjoint stretches of one stream, or different streams).
+
+The Gaussian draws are :func:`standard_normal`: the Box-Muller transform of the
+generator's raw bits, 2.9x faster than ``Generator.standard_normal`` (the ziggurat) on
+the 2-core machine, and exact to 6.77 sigma.
 """
 
 from __future__ import annotations
@@ -18,12 +31,72 @@ from detector.model import Conversion, digitise, noise_sigma_dn, signal_dn
 
 FRAME_BLOCK = 256
 
+_TWO_PI_2M24 = np.float32(2.0 * np.pi / 2**24)
+_2M32 = np.float32(2.0**-32)
 
-def block_generator(noise_seed: int, block: int, realization: int,
+
+def standard_normal(rng: np.random.Generator, n: int,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """``n`` independent standard normal deviates, float32, from ``rng``'s raw bits.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Its bit generator supplies ceil(n / 2) 64-bit words.
+    n : int
+    out : float32 array of n elements, optional
+        Where to put them (C-contiguous; any shape).
+
+    Returns
+    -------
+    (n,) float32
+
+    Notes
+    -----
+    Box-Muller: with h = ceil(n / 2) words split into 32-bit halves a_j (the first h)
+    and b_j (the last h),
+
+        u_j = (a_j + 1/2) 2^-32,   t_j = 2 pi (floor(b_j / 2^8) + 1/2) 2^-24,
+        z_j = sqrt(-2 ln u_j) cos t_j,   z_{h+j} = sqrt(-2 ln u_j) sin t_j,
+
+    are independent N(0, 1). ``u`` is formed in float32 (exact where it matters, in the
+    tail; rounded to 24 bits near 1), so ``u >= 2^-33`` and |z| <= sqrt(66 ln 2) = 6.77:
+    the tail beyond carries a probability of 1.3e-11. The same generator state gives the
+    same deviates on the same numpy build; numpy's SIMD ``log``/``sin``/``cos`` may differ
+    in the last bit on another CPU family.
+    """
+    h = (n + 1) // 2
+    bits = rng.bit_generator.random_raw(h).view(np.uint32)
+    a, b = bits[:h], bits[h:]
+    r = a.astype(np.float32)
+    r += np.float32(0.5)
+    r *= _2M32
+    np.log(r, out=r)
+    r *= np.float32(-2.0)
+    np.sqrt(r, out=r)
+    b >>= np.uint32(8)
+    t = b.astype(np.float32)
+    t += np.float32(0.5)
+    t *= _TWO_PI_2M24
+    flat = None if out is None else out.reshape(-1)
+    inplace = flat is not None and flat.size >= 2 * h
+    z = flat[:2 * h] if inplace else np.empty(2 * h, np.float32)
+    np.cos(t, out=z[:h])
+    np.sin(t, out=z[h:])
+    z[:h] *= r
+    z[h:] *= r
+    if flat is not None and not inplace:  # n odd and exactly n elements given
+        flat[:] = z[:n]
+        return flat
+    return z[:n]
+
+
+def block_generator(noise_seed: int, block: int, realization: int | None = None,
                     channel: int = 0) -> np.random.Generator:
-    """The generator of frame block ``block``, realization ``realization`` (and, for a
-    two-axis head's y channel, ``channel = 1``: a stream of its own)."""
-    key = (2, block, realization) + ((channel,) if channel else ())
+    """The generator of frame block ``block`` (Gaussian mode) or of its realization
+    ``realization`` (Poisson mode); for a two-axis head's y channel, ``channel = 1``."""
+    key = (2, block) + (() if realization is None else (realization,))
+    key += (channel,) if channel else ()
     return np.random.Generator(np.random.SFC64(np.random.SeedSequence(noise_seed, spawn_key=key)))
 
 
@@ -59,18 +132,19 @@ def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, b
     sigma = noise_sigma_dn(signal, conv)
     level0 = signal + np.float32(conv.bias_dn + 0.5)
     z = np.empty((FRAME_BLOCK, n_pix), np.float32)
+    block_rng = None if conv.poisson else block_generator(noise_seed, block, None, channel)
     for r in range(realizations):
-        rng = block_generator(noise_seed, block, r, channel)
         if conv.poisson:
+            rng = block_generator(noise_seed, block, r, channel)
             # always a full block of draws, so frame f's stream does not depend on n
             mean_e = np.zeros((FRAME_BLOCK, n_pix))
             mean_e[:n] = signal * conv.gain_e_per_dn
             electrons = rng.poisson(mean_e)[:n]
-            rng.standard_normal(out=z, dtype=np.float32)
+            standard_normal(rng, z.size, out=z)
             level = (electrons / conv.gain_e_per_dn + (conv.bias_dn + 0.5)).astype(np.float32)
             level += sigma * z[:n]
         else:
-            rng.standard_normal(out=z, dtype=np.float32)
+            standard_normal(block_rng, z.size, out=z)  # stretch r of the block's stream
             level = z[:n]
             level *= sigma
             level += level0

@@ -393,7 +393,7 @@ def coupling(run_dir: Annotated[Path, typer.Argument(help="a two-axis render (ch
     import numpy as np
 
     from sunstrip.dataset import DatasetError, atomic_write_json
-    from sunstrip.exr_stream import read_channel
+    from sunstrip.exr_read import read_channel
     from sunstrip.render_job import FRAMES, load_dataset
     from validation.plots import coupling_figure, save_figure
     from validation.two_axis import coupling_study

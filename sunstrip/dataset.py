@@ -5,7 +5,8 @@ per stage angle, one column per CCD pixel, FLOAT (float32) or UINT (uint32, e.g.
 counts) pixels. It is stored as a single-part OpenEXR scanline image (``width =
 n_columns``, ``height = n_rows``, row 0 first) with free-form string header attributes
 (``sunstrip_config_hash``, ``sunstrip_units``, ...). The product writes these files with
-:mod:`sunstrip.exr_stream` (uncompressed, so they stream and memory-map);
+:mod:`sunstrip.exr_write` (uncompressed, so they stream and memory-map, see
+:mod:`sunstrip.exr_read`);
 :func:`read_strips_exr` reads any such file whole through the OpenEXR library, compressed
 ones from other tools included.
 
@@ -129,7 +130,8 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
     """Write ``obj`` as JSON to ``path`` atomically.
 
     Formatting is fixed so that equal objects give byte-identical files: 2-space indent,
-    keys in insertion order, ASCII only, one trailing newline.
+    keys in insertion order, lists of numbers or strings on one line, ASCII only, one
+    trailing newline.
 
     Parameters
     ----------
@@ -147,8 +149,28 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
     OSError
         As for :func:`atomic_write_bytes`.
     """
-    text = json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    text = _json_text(obj, "") + "\n"
     atomic_write_bytes(path, text.encode("ascii"))
+
+
+_CONTAINERS = {dict, list, tuple}
+
+
+def _json_text(obj: Any, indent: str) -> str:
+    """JSON with 2-space indented objects and lists, except that a list of scalars
+    stays on one line (encoded by the C encoder: a 100k-angle manifest in ms, not s)."""
+    inner = indent + "  "
+    if isinstance(obj, dict):
+        if not obj:
+            return "{}"
+        items = []
+        for key, value in obj.items():
+            name = key if isinstance(key, str) else json.dumps(key)  # as json does
+            items.append(f"{inner}{json.dumps(name)}: {_json_text(value, inner)}")
+        return "{\n" + ",\n".join(items) + "\n" + indent + "}"
+    if isinstance(obj, list | tuple) and not _CONTAINERS.isdisjoint(map(type, obj)):
+        return "[\n" + ",\n".join(inner + _json_text(v, inner) for v in obj) + "\n" + indent + "]"
+    return json.dumps(obj, allow_nan=False)
 
 
 def _check_magic(path: str) -> None:
@@ -179,14 +201,14 @@ def _open_exr(path: str) -> OpenEXR.File:
 
 
 def _strip_pixels(path: str, name: str, channel: OpenEXR.Channel) -> np.ndarray:
-    """Return a channel's pixels, raising DatasetError unless they are FLOAT or UINT."""
+    """Return a channel's pixels, raising DatasetError unless they are FLOAT, HALF or UINT."""
     pixels = channel.pixels
     if (
         not isinstance(pixels, np.ndarray)
-        or pixels.dtype not in (np.float32, np.uint32)
+        or pixels.dtype not in (np.float32, np.float16, np.uint32)
         or pixels.ndim != 2
     ):
-        raise DatasetError(f"{path}: channel {name!r} is not a 2-D FLOAT or UINT channel")
+        raise DatasetError(f"{path}: channel {name!r} is not a 2-D FLOAT, HALF or UINT channel")
     return pixels
 
 
@@ -206,8 +228,8 @@ def read_strips_exr(
     -------
     channels : dict[str, numpy.ndarray]
         Channel name -> array of shape ``(height, width)`` = ``(n_rows, n_columns)``, row 0
-        being the first row written: float32 for FLOAT channels, uint32 for UINT channels
-        (values as stored). Names are in the file's (sorted) order.
+        being the first row written: float32 for FLOAT channels, float16 for HALF, uint32
+        for UINT channels (values as stored). Names are in the file's (sorted) order.
     attributes : dict[str, str]
         The custom string header attributes; standard OpenEXR attributes and non-string
         values are left out.
@@ -217,8 +239,8 @@ def read_strips_exr(
     DatasetError
         If the file is missing or unreadable, is not an OpenEXR file, is truncated or
         corrupt, lacks ``channel``, or holds (among the channels returned) a channel that is
-        neither FLOAT nor UINT, e.g. HALF. The message is one line naming the file and the
-        reason.
+        not a 2-D FLOAT, HALF or UINT array. The message is one line naming the file and
+        the reason.
     """
     name = os.fspath(path)
     _check_magic(name)

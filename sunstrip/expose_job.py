@@ -7,14 +7,18 @@ the target once every block is in. Memory stays bounded whatever the dataset's s
 an interrupted run leaves the old files as they were, and running it again gives the
 same bytes (every frame's noise is a pure function of seed, frame and realization).
 
-``exposed.exr`` rows: frame f, realization r is row f * K + r. Channels: ``dn`` (UINT,
-the ADC output in DN) and ``flags`` (UINT bits: 1 full well, 2 ADC high clip, 4 ADC low
-clip).
+``exposed.exr`` is a two-part OpenEXR file whose row (scan line) f * K + r is frame f,
+realization r. Part ``dn``, uncompressed (memory-mapped by readers): channel ``dn``
+(UINT, the ADC output in DN; ``dn_y`` too for a two-axis head). Part ``flags``, ZIP:
+channel ``flags`` (HALF holding the small integer of the bits 1 full well, 2 ADC high
+clip, 4 ADC low clip, exact in HALF). Flags are rare, so that part costs ~2 bytes per
+strip, against 600 for the DN: 612 bytes a strip in all, half of one UINT file of both.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import time
 import tomllib
 from collections.abc import Callable
@@ -33,7 +37,8 @@ from scenes.load import (
 )
 from scenes.schema import Scene
 from sunstrip.dataset import DatasetError, atomic_write_json
-from sunstrip.exr_stream import ExrRows, ExrRowWriter
+from sunstrip.exr_read import ExrRows
+from sunstrip.exr_write import ExrRowWriter, RowTarget, SparseTarget
 from sunstrip.render_job import FRAMES, MANIFEST, load_dataset
 
 EXPOSED = "exposed.exr"
@@ -44,7 +49,7 @@ FLAG_NOTE = f"flags bits: {FULL_WELL} full well, {ADC_HIGH} ADC clipped high, {A
 
 def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
                detector: dict | None = None, detector_source: str = "detector",
-               workers: int | None = None,
+               workers: int | None = None, durable: bool = True,
                on_start: Callable[[int], None] | None = None,
                progress: Callable[[int], None] | None = None) -> dict:
     """Expose the rendered frames in ``out``; return the updated manifest.
@@ -61,6 +66,9 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         :func:`read_detector_table` from ``detector_source``).
     workers : int, optional
         Processes (default: the CPUs, at most the number of blocks).
+    durable : bool
+        fsync ``exposed.exr`` before renaming it into place (see
+        :class:`~sunstrip.exr_write.ExrRowWriter`); False: atomic, not power-cut safe.
     on_start : callable(n_frames), optional
         Called once everything is validated, before the first block.
     progress : callable(frames_done), optional
@@ -82,22 +90,27 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     blocks = list(range(-(-n_frames // FRAME_BLOCK)))
     if on_start:
         on_start(n_frames)
-    names = {f"{kind}{suffix}": np.uint32 for kind in ("dn", "flags")
-             for suffix in CHANNEL_SUFFIX[:len(convs)]}
-    writer = ExrRowWriter(out / EXPOSED, n_pix, n_frames * realizations, names, attrs)
+    suffixes = CHANNEL_SUFFIX[:len(convs)]
+    writer = ExrRowWriter(out / EXPOSED, n_pix, n_frames * realizations,
+                          {f"dn{s}": np.uint32 for s in suffixes}, attrs,
+                          sparse={f"flags{s}": np.float16 for s in suffixes},
+                          part_names=("dn", "flags"), durable=durable)
     try:
-        target = writer.allocate()
-        tasks = [(str(out / FRAMES), target, convs, noise_seed, b, realizations)
-                 for b in blocks]
+        init = (str(out / FRAMES), writer.allocate(), writer.sparse_target(), convs,
+                noise_seed, realizations)
         n_workers = max(1, min(workers or mp.cpu_count(), len(blocks)))
         if n_workers == 1:
-            done = map(_expose_task, tasks)
-            for n in done:
-                progress and progress(n)
+            _start_worker(*init)
+            try:
+                for b in blocks:
+                    _add_flags(writer, progress, *_expose_block_task(b))
+            finally:
+                _stop_worker()
         else:
-            with mp.get_context("fork").Pool(n_workers) as pool:
-                for n in pool.imap_unordered(_expose_task, tasks):
-                    progress and progress(n)
+            with mp.get_context("fork").Pool(n_workers, _start_worker, init) as pool:
+                # in block order: the flags part is appended as it comes
+                for result in pool.imap(_expose_block_task, blocks):
+                    _add_flags(writer, progress, *result)
         writer.close()
     except BaseException:
         writer.abort()
@@ -108,8 +121,9 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         "detector_hash": detector_hash(scene), "noise_seed": noise_seed,
         "realizations": realizations, "frame_block": FRAME_BLOCK,
         "electrons_per_dn": scene.detector.gain_e_per_dn,
-        "channels": {name: ("DN (uint32)" if name.startswith("dn") else FLAG_NOTE)
-                     for name in names},
+        "channels": {**{f"dn{s}": "part dn: DN (UINT)" for s in suffixes},
+                     **{f"flags{s}": f"part flags: HALF, {FLAG_NOTE}" for s in suffixes}},
+        "durable": durable,
         "wall_time_s": round(wall, 3),
         "strips_per_s": round(n_frames * realizations / wall, 1),
     }
@@ -127,26 +141,62 @@ def _scene(manifest: dict, detector: dict | None, source: str) -> Scene:
     return scene_from_dict(inputs, source=source)
 
 
-def _expose_task(task) -> int:
-    frames_path, target, convs, noise_seed, block, k = task
-    rows_in = ExrRows(frames_path)
+_WORKER: dict = {}
+"""This process's state for :func:`_expose_block_task` (see :func:`_start_worker`)."""
+
+
+def _start_worker(frames_path: str, target: RowTarget, sparse: SparseTarget, convs: list,
+                  noise_seed: int, k: int) -> None:
+    """Open the frames map and the target once per process, not once per block."""
+    _WORKER.update(source=ExrRows(frames_path), target=target, sparse=sparse,
+                   fd=target.open(), convs=convs, noise_seed=noise_seed, k=k, buffer=None,
+                   flags=None)
+
+
+def _stop_worker() -> None:
+    if "fd" in _WORKER:
+        os.close(_WORKER["fd"])
+    _WORKER.clear()
+
+
+def _expose_block_task(block: int) -> tuple[int, int, list[bytes | None]]:
+    """Expose frame block ``block`` into its dense rows of the target; return the first
+    row, the frames done and the block's encoded flag chunks."""
+    w = _WORKER
+    source, target, k = w["source"], w["target"], w["k"]
     lo = block * FRAME_BLOCK
-    hi = min((block + 1) * FRAME_BLOCK, rows_in.height)
+    hi = min((block + 1) * FRAME_BLOCK, source.height)
     n = hi - lo
-    rows = target.empty_rows(lo * k, n * k)
-    n_pix = rows_in.width
-    for channel, (conv, suffix) in enumerate(zip(convs, CHANNEL_SUFFIX, strict=False)):
-        irradiance = np.asarray(rows_in["irradiance" + suffix][lo:hi])
-        expose_block(irradiance, conv, noise_seed=noise_seed, block=block, realizations=k,
-                     channel=channel, out=(rows["dn" + suffix].reshape(n, k, n_pix),
-                                           rows["flags" + suffix].reshape(n, k, n_pix)))
-    target.write(rows)
-    return n
+    rows = w["buffer"] = target.empty_rows(lo * k, n * k, w["buffer"])
+    if w["flags"] is None:
+        w["flags"] = {name: np.empty((FRAME_BLOCK * k, source.width), dt)
+                      for name, dt in w["sparse"].dtypes.items()}
+    flags = {name: a[:n * k] for name, a in w["flags"].items()}
+    n_pix = source.width
+    for channel, (conv, suffix) in enumerate(zip(w["convs"], CHANNEL_SUFFIX, strict=False)):
+        irradiance = np.asarray(source["irradiance" + suffix][lo:hi])
+        expose_block(irradiance, conv, noise_seed=w["noise_seed"], block=block,
+                     realizations=k, channel=channel,
+                     out=(rows["dn" + suffix].reshape(n, k, n_pix),
+                          flags["flags" + suffix].reshape(n, k, n_pix)))
+    target.write(rows, w["fd"])
+    return lo * k, n, w["sparse"].encode(lo * k, flags)
+
+
+def _add_flags(writer: ExrRowWriter, progress, first_row: int, n: int,
+               chunks: list[bytes | None]) -> None:
+    writer.append_sparse(first_row, chunks)
+    if progress:
+        progress(n)
 
 
 def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.ndarray]:
     """Manifest, DN frames (n_frames, K, n_pixels) and flags of an exposed run directory
-    (``channel`` "y": a two-axis head's y channel)."""
+    (``channel`` "y": a two-axis head's y channel).
+
+    The DN frames are a read-only uint32 memory map; the flags are read into a uint8
+    array of the same shape (their bits, as the detector's ``FULL_WELL`` etc.).
+    """
     manifest, _ = load_dataset(out)
     info = manifest.get("exposure")
     if not info:
@@ -160,7 +210,8 @@ def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.nd
         raise DatasetError(f"{out / EXPOSED}: {rows.height} x {rows.width} does not match "
                            f"the manifest ({shape[0]} frames x {k} x {n_pix})")
     suffix = channel_suffix(channel, manifest)
-    return manifest, rows["dn" + suffix].reshape(shape), rows["flags" + suffix].reshape(shape)
+    flags = rows.read_part("flags")["flags" + suffix]
+    return manifest, rows["dn" + suffix].reshape(shape), np.asarray(flags, np.uint8).reshape(shape)
 
 
 def channel_suffix(channel: str, manifest: dict) -> str:

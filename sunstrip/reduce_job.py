@@ -21,7 +21,7 @@ from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, thresho
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
 from sunstrip.dataset import DatasetError, atomic_write_bytes
 from sunstrip.expose_job import EXPOSED, channel_suffix, load_exposed
-from sunstrip.exr_stream import read_channel
+from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, load_dataset
 
 ARCSEC = ARCMIN / 60

@@ -29,7 +29,8 @@ from scenes.load import config_hash, resolved_dict
 from scenes.schema import Scene
 from sunstrip import __version__
 from sunstrip.dataset import DatasetError, atomic_write_bytes, atomic_write_json
-from sunstrip.exr_stream import read_channel, write_exr
+from sunstrip.exr_read import read_channel
+from sunstrip.exr_write import write_exr
 
 FRAMES = "frames.exr"
 MANIFEST = "manifest.json"

@@ -23,7 +23,7 @@ from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from scenes.schema import Scene
 from sunstrip.dataset import atomic_write_bytes, atomic_write_json
-from sunstrip.exr_stream import read_channel
+from sunstrip.exr_read import read_channel
 from sunstrip.render_job import existing_hash, load_dataset, run_render
 from validation import cases, experiment, summary, tolerances
 from validation.two_axis import coupling_study

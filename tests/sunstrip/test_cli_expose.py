@@ -4,9 +4,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from detector.noise import FRAME_BLOCK
+from detector.model import FULL_WELL, conversion
+from detector.noise import FRAME_BLOCK, expose_frames
+from scenes.load import replace, scene_from_resolved
 from sunstrip.cli import app
 from sunstrip.expose_job import load_exposed
+from sunstrip.render_job import load_dataset
 
 runner = CliRunner()
 
@@ -48,6 +51,26 @@ def test_expose_is_reproducible_and_worker_independent(rendered):
     assert (rendered / "exposed.exr").read_bytes() == first
     assert _expose(rendered, "--seed", "5", "--realizations", "2").exit_code == 0
     assert (rendered / "exposed.exr").read_bytes() != first
+
+
+def test_streamed_frames_equal_the_in_memory_detector_and_flags_survive(rendered, tmp_path):
+    det = tmp_path / "det.toml"
+    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the band's peak (~1e4 e-) saturates
+    assert _expose(rendered, "--detector", str(det), "--seed", "6",
+                   "--realizations", "3").exit_code == 0
+    manifest, dn, flags = load_exposed(rendered)
+    _, frames = load_dataset(rendered)
+    scene = scene_from_resolved(manifest["scene"])
+    scene = replace(scene, {"detector.full_well_e": 9000.0})
+    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    want_dn, want_flags = expose_frames(np.asarray(frames), conv, noise_seed=6, realizations=3)
+    assert np.array_equal(dn, want_dn) and np.array_equal(flags, want_flags)
+    assert (flags & FULL_WELL).any() and not (flags & FULL_WELL).all()
+    # the first realizations do not depend on how many are asked
+    assert _expose(rendered, "--detector", str(det), "--seed", "6",
+                   "--realizations", "2").exit_code == 0
+    _, dn2, flags2 = load_exposed(rendered)
+    assert np.array_equal(dn2, want_dn[:, :2]) and np.array_equal(flags2, want_flags[:, :2])
 
 
 def test_detector_file_replaces_the_scenes_detector(rendered, tmp_path):

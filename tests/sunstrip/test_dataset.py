@@ -16,7 +16,7 @@ from sunstrip.dataset import (
     atomic_write_json,
     read_strips_exr,
 )
-from sunstrip.exr_stream import write_exr
+from sunstrip.exr_write import write_exr
 
 ATTRIBUTES = {"sunstrip_config_hash": "0123abcd", "sunstrip_units": "W m^-2 nm^-1 µ°"}
 
@@ -157,11 +157,23 @@ def test_atomic_write_bytes_replaces(tmp_path: Path) -> None:
 
 def test_atomic_write_json_format(tmp_path: Path) -> None:
     path = tmp_path / "meta.json"
-    obj = {"z": 1, "a": [1.5, "µm"], "m": {"k": None}}
+    obj = {"z": 1, "a": [1.5, "µm"], "m": {"k": None, "e": {}}, "l": [{"x": []}, [2, 3]]}
     atomic_write_json(path, obj)
     text = path.read_text(encoding="ascii")
-    assert text == json.dumps(obj, indent=2) + "\n"
-    assert list(json.loads(text)) == ["z", "a", "m"]  # insertion order kept
+    assert text == ('{\n  "z": 1,\n  "a": [1.5, "\\u00b5m"],\n  "m": {\n    "k": null,\n'
+                    '    "e": {}\n  },\n  "l": [\n    {\n      "x": []\n    },\n'
+                    '    [2, 3]\n  ]\n}\n')
+    assert json.loads(text) == obj
+    assert list(json.loads(text)) == ["z", "a", "m", "l"]  # insertion order kept
+
+
+def test_atomic_write_json_keeps_a_long_list_on_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "meta.json"
+    angles = np.linspace(-0.02, 0.02, 200_001).tolist()
+    atomic_write_json(path, {"angles_rad": angles})
+    text = path.read_text(encoding="ascii")
+    assert text.count("\n") == 3  # the list is one line
+    assert json.loads(text)["angles_rad"] == angles  # floats round-trip exactly
 
 
 @pytest.mark.parametrize("bad", [{"x": float("nan")}, {"x": float("inf")}, {"x": object()}])
@@ -229,23 +241,14 @@ def test_missing_channel(tmp_path: Path) -> None:
     _assert_one_line_error(excinfo, path, "no channel 'irradiance_typo'")
 
 
-def test_half_channel_rejected(tmp_path: Path) -> None:
-    path = tmp_path / "frames.exr"
-    _write_zip(path, {"irradiance": np.ones((3, 4), np.float16)}, {})
-    with pytest.raises(DatasetError) as excinfo:
-        read_strips_exr(path)
-    _assert_one_line_error(excinfo, path, "not a 2-D FLOAT or UINT channel")
-
-
-def test_half_channel_only_rejected_when_requested(tmp_path: Path) -> None:
+def test_half_channel_read_as_float16(tmp_path: Path) -> None:
     path = tmp_path / "frames.exr"
     irradiance = np.arange(12, dtype=np.float32).reshape(3, 4)
-    _write_zip(path, {"irradiance": irradiance, "preview": np.ones((3, 4), np.float16)}, {})
-    read, _ = read_strips_exr(path, channel="irradiance")
+    flags = np.array([[0, 1, 2, 4], [3, 5, 6, 7], [0, 0, 0, 1]], np.float16)
+    _write_zip(path, {"irradiance": irradiance, "flags": flags}, {})
+    read, _ = read_strips_exr(path)
     assert _same_bits(read["irradiance"], irradiance)
-    with pytest.raises(DatasetError) as excinfo:
-        read_strips_exr(path, channel="preview")
-    _assert_one_line_error(excinfo, path, "'preview' is not a 2-D FLOAT or UINT channel")
+    assert read["flags"].dtype == np.float16 and np.array_equal(read["flags"], flags)
 
 
 def test_directory_is_not_readable(tmp_path: Path) -> None:

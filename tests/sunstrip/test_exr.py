@@ -1,4 +1,5 @@
-"""Tests for sunstrip.exr_stream: streamed uncompressed EXR writes and memory-mapped reads."""
+"""sunstrip.exr_write and sunstrip.exr_read: streamed single-part EXR writes and
+memory-mapped reads (the two-part layout of exposed.exr: test_exr_parts.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import OpenEXR
 import pytest
 
 from sunstrip.dataset import DatasetError
-from sunstrip.exr_stream import ExrRows, ExrRowWriter, read_channel, write_exr
+from sunstrip.exr_read import ExrRows, read_channel
+from sunstrip.exr_write import ExrRowWriter, write_exr
 
 ATTRIBUTES = {"sunstrip_config_hash": "0123abcd", "sunstrip_units": "W m^-2 nm^-1 µ°"}
 WIDTH, HEIGHT = 150, 37
@@ -37,15 +39,23 @@ def _dn(n_rows: int = HEIGHT, n_columns: int = WIDTH, seed: int = 3) -> np.ndarr
     return dn
 
 
+def _half(n_rows: int = HEIGHT, n_columns: int = WIDTH, seed: int = 4) -> np.ndarray:
+    """Random HALF bit patterns (NaNs, infinities and denormals among them)."""
+    bits = np.random.default_rng(seed).integers(0, 2**16, size=(n_rows, n_columns),
+                                                dtype=np.uint16)
+    return bits.view(np.float16)
+
+
 def _channels() -> dict[str, np.ndarray]:
     # "R"/"G"/"B" would be merged by the library reader without separate_channels=True.
     return {"irradiance": _strips(seed=0), "dark": _strips(seed=1), "R": _strips(seed=2),
-            "dn": _dn()}
+            "dn": _dn(), "flags": _half()}
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    bits = f"u{a.dtype.itemsize}"
     return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(
-        a.view(np.uint32), b.view(np.uint32)
+        a.view(bits), b.view(bits)
     )
 
 
@@ -91,7 +101,8 @@ def test_round_trip_bit_exact_through_library_and_map(tmp_path: Path) -> None:
     assert header["lineOrder"] == OpenEXR.INCREASING_Y
     low, high = header["dataWindow"]
     assert (high - low + 1).tolist() == [WIDTH, HEIGHT]
-    assert OpenEXR.File(str(path), separate_channels=True).channels()["dn"].type() == OpenEXR.UINT
+    library = OpenEXR.File(str(path), separate_channels=True).channels()
+    assert library["dn"].type() == OpenEXR.UINT and library["flags"].type() == OpenEXR.HALF
     rows = ExrRows(path)
     assert (rows.width, rows.height) == (WIDTH, HEIGHT)
     assert rows.channels == {k: channels[k].dtype for k in sorted(channels)}
@@ -235,9 +246,8 @@ def test_too_many_rows_over_several_blocks(tmp_path: Path) -> None:
         (0, 3, {"a": np.float32}, {}, "image size"),
         (3, 0, {"a": np.float32}, {}, "image size"),
         (3, 3, {}, {}, "at least one channel"),
-        (3, 3, {"a": np.float64}, {}, "neither float32 nor uint32"),
-        (3, 3, {"a": np.float16}, {}, "neither float32 nor uint32"),
-        (3, 3, {"a": np.int32}, {}, "neither float32 nor uint32"),
+        (3, 3, {"a": np.float64}, {}, "not float32, float16 or uint32"),
+        (3, 3, {"a": np.int32}, {}, "not float32, float16 or uint32"),
         (3, 3, {"": np.float32}, {}, "non-empty string"),
         (3, 3, {"a\0b": np.float32}, {}, "without NUL"),
         (3, 3, {"c" * 32: np.float32}, {}, "longer than 31 bytes"),
@@ -448,16 +458,13 @@ def test_tiled_uncompressed_file_falls_back(tmp_path: Path) -> None:
     assert _same_bits(read_channel(path, "irradiance")[0], strips)
 
 
-def test_half_channel_maps_but_is_refused(tmp_path: Path) -> None:
-    strips = _strips()
+def test_library_written_half_channel_maps(tmp_path: Path) -> None:
+    strips, half = _strips(), _half()
     path = tmp_path / "frames.exr"
-    _library_write(path, {"irradiance": strips, "preview": np.ones((HEIGHT, WIDTH), np.float16)},
-                   {})
+    _library_write(path, {"irradiance": strips, "preview": half}, {})
     rows = ExrRows(path)
     assert _same_bits(np.asarray(rows["irradiance"]), strips)
-    with pytest.raises(DatasetError) as excinfo:
-        rows["preview"]
-    _assert_one_line_error(excinfo, path, "'preview' is not a FLOAT or UINT channel")
+    assert _same_bits(np.asarray(rows["preview"]), half)
 
 
 def _patch(path: Path, offset: int, data: bytes) -> None:
