@@ -16,7 +16,13 @@ rendered strips:
 * the textbook per-frame loop: one ``SeedSequence`` and Generator per frame and
   realization, exact Poisson shot noise plus Gaussian read noise.
 
-Every timed run starts from a quiet page cache (``os.sync``) and writes a new file.
+* the page cache: the same bytes written by 2 processes with ``pwrite`` (no compute, no
+  fsync), the floor of the kernel's cost for that file.
+
+Every timed run starts from a quiet page cache (``os.sync``) and writes a new file. One
+untimed run per dataset comes first: on this virtual machine the first gigabyte a process
+tree writes costs ~10x the next (the host backs the guest's fresh pages); the page-cache
+row shows that spread too.
 
 Usage: python benchmarks/expose.py [--quick] [--repeats R]
 """
@@ -102,6 +108,35 @@ def disk_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
     return rates
 
 
+def _pwrite_task(args) -> None:
+    path, chunk, blocks = args
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        for i in blocks:
+            os.pwrite(fd, chunk, i * len(chunk))
+    finally:
+        os.close(fd)
+
+
+def page_cache_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
+    """Bytes/s of 2 processes pwriting ``nbytes`` in 1.5 MiB chunks (a preallocated file)."""
+    chunk = np.random.default_rng(0).integers(0, 256, 3 << 19, dtype=np.uint8).tobytes()
+    n = -(-nbytes // len(chunk))
+    path = directory / "cache.bin"
+    rates = []
+    with mp.get_context("fork").Pool(2) as pool:
+        for _ in range(repeats):
+            path.unlink(missing_ok=True)
+            os.sync()
+            with open(path, "wb") as f:
+                os.posix_fallocate(f.fileno(), 0, n * len(chunk))
+            t0 = time.perf_counter()
+            pool.map(_pwrite_task, [(str(path), chunk, range(k, n, 2)) for k in (0, 1)])
+            rates.append(n * len(chunk) / (time.perf_counter() - t0))
+    path.unlink()
+    return rates
+
+
 def _compute_task(args) -> int:
     strips, conv, block, k = args
     expose_block(strips, conv, noise_seed=3, block=block, realizations=k)
@@ -167,6 +202,7 @@ def main(argv=None) -> int:
         for n_frames, k in sizes:
             out = tmp / f"run{n_frames}"
             _make_dataset(out, n_frames, strips, scene)
+            expose_rates(out, k, True, 1)  # warm-up, untimed
             for durable in (True, False):
                 rates, size = expose_rates(out, k, durable, args.repeats)
                 label = "durable" if durable else "page cache"
@@ -176,6 +212,9 @@ def main(argv=None) -> int:
             disk = disk_rates(tmp, size, args.repeats)
             rows.append((f"disk write+fsync, {size / 2**30:.2f} GiB",
                          [r / per_strip for r in disk], float("nan"), size / 2**30))
+            cache = page_cache_rates(tmp, size, args.repeats)
+            rows.append((f"page cache 2 x pwrite, {size / 2**30:.2f} GiB",
+                         [r / per_strip for r in cache], float("nan"), size / 2**30))
             shutil.rmtree(out)
         n_blocks = 8 if args.quick else 200
         rows.append((f"detector only, {n_blocks * FRAME_BLOCK} x 10",
@@ -189,15 +228,16 @@ def main(argv=None) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     print("expose benchmark (strips of 150 pixels; target >= 1e6 strips/s on 2 cores)")
     print(f"{'contender':<36}{'best /s':>11}{'median /s':>11}{'peak RSS GiB':>14}"
-          f"{'file GiB':>10}")
+          f"{'file GiB':>10}  every run (1e6 strips/s)")
     for name, rates, rss, size in rows:
+        runs = " ".join(f"{r / 1e6:.2f}" for r in rates)
         print(f"{name:<36}{max(rates):>11.3g}{statistics.median(rates):>11.3g}{rss:>14.3f}"
-              f"{size:>10.3f}")
-    print(f"bytes per strip in exposed.exr: {per_strip:.1f}; the disk row is the disk's "
-          "bandwidth in those strips/s")
+              f"{size:>10.3f}  {runs}")
+    print(f"bytes per strip in exposed.exr: {per_strip:.1f}; the disk and page-cache rows "
+          "give their bandwidth in those strips/s")
     print(f"normal deviates: numpy ziggurat {zig:.2f} ns, Box-Muller {bm:.2f} ns "
           f"({zig / bm:.1f}x)")
-    largest_durable = rows[3 * (len(sizes) - 1)][1]
+    largest_durable = rows[4 * (len(sizes) - 1)][1]
     print(f"speed-up of durable expose (largest set) over the baseline loop: "
           f"{max(largest_durable) / max(rows[-1][1]):.0f}x")
     print("peak RSS is the maximum over this process and its worker processes (the render "
