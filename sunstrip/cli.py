@@ -165,110 +165,26 @@ def inspect(
         "--ptc", help="draw the photon transfer curve of the dataset's detector")] = False,
 ):
     """Summarise a run directory; draw RUN_DIR/strips.png (and exposed.png, ptc.png)."""
-    import numpy as np
+    from sunstrip.inspect_job import photon_transfer_check, summary
 
-    from sunstrip.render_job import IRRADIANCE_UNITS, load_dataset
-    from validation.plots import save_figure, strips_figure
-    from validation.profile import centroid_px
-
-    manifest, frames = load_dataset(run_dir)
-    angles = np.asarray(manifest["stage_angle_deg"])
-    scene = manifest["scene"]
-    pitch_mm = scene["ccd"]["pitch_um"] * 1e-3
-    lit = frames.sum(1) > 0
-    cen = np.full(len(frames), np.nan)
-    cen[lit] = centroid_px(frames[lit])
-    table = Table(title=f"{run_dir}  ({scene['name']})", show_header=False)
-    rows = [
-        ("config hash", manifest["config_hash"][:16]),
-        ("frames x pixels", f"{frames.shape[0]} x {frames.shape[1]}"),
-        ("stage angles", f"{angles.min():+.4f} .. {angles.max():+.4f} deg"),
-        ("samples per pixel", str(manifest["samples_per_pixel"])),
-        ("seed", str(manifest["seed"])),
-        ("peak irradiance", f"{frames.max():.4g} {IRRADIANCE_UNITS}"),
-        ("band power (mean)", f"{(frames.sum(1) * pitch_mm).mean():.4g} {IRRADIANCE_UNITS} mm"),
-        ("centroid range", f"{np.nanmin(cen):.3f} .. {np.nanmax(cen):.3f} px"),
-        ("frames without light", str(int((~lit).sum()))),
-        ("render wall time", f"{manifest['wall_time_s']:.2f} s ({manifest['variant']})"),
-        ("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())),
-    ]
-    if "exposure" in manifest:
-        rows += _exposure_rows(run_dir, manifest, angles, title=scene["name"])
+    title, rows, written = summary(run_dir)
+    table = Table(title=f"{run_dir}  ({title})", show_header=False)
     for k, v in rows:
         table.add_row(k, v)
     out_console.print(table)
-    fig = strips_figure(frames, angles, title=f"{scene['name']}: irradiance strips",
-                        units=IRRADIANCE_UNITS)
-    save_figure(fig, run_dir / "strips.png")
-    out_console.print(f"wrote {run_dir / 'strips.png'}")
-    if ptc:
-        _inspect_ptc(run_dir, manifest)
-
-
-def _exposure_rows(run_dir: Path, manifest: dict, angles, title: str) -> list[tuple[str, str]]:
-    import numpy as np
-
-    from sunstrip.expose_job import load_exposed
-    from validation.plots import exposed_figure, save_figure
-
-    _, dn, flags = load_exposed(run_dir)
-    info = manifest["exposure"]
-    det = info["detector"]
-    first = np.asarray(dn[:, 0])
-    save_figure(exposed_figure(first, np.asarray(flags[:, 0]), angles,
-                               title=f"{title}: exposed frames (realization 0)"),
-                run_dir / "exposed.png")
-    flagged = int(np.count_nonzero(np.asarray(flags)))
-    return [
-        ("exposed", f"{dn.shape[0]} frames x {dn.shape[1]} realizations, noise seed "
-                    f"{info['noise_seed']}, {det['noise_model']} noise"),
-        ("DN range", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit ADC, "
-                     f"bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
-        ("flagged pixels", f"{flagged} of {dn.size}"),
-        ("expose wall time", f"{info['wall_time_s']:.2f} s ({info['strips_per_s']:.3g} "
-                             "strips/s)"),
-        ("exposed figure", str(run_dir / "exposed.png")),
-    ]
-
-
-def _inspect_ptc(run_dir: Path, manifest: dict) -> None:
-    from detector.model import conversion
-    from detector.ptc import flat_field_pairs, photon_transfer
-    from scenes.load import replace, scene_from_resolved
-    from validation.plots import ptc_figure, save_figure
-
-    scene = scene_from_resolved(manifest["scene"])
-    if "exposure" in manifest:
-        scene = replace(scene, {f"detector.{k}": v for k, v in
-                                manifest["exposure"]["detector"].items()})
-    det = scene.detector
-    if det.noise_model != "physical":
-        scene = replace(scene, {"detector.noise_model": "physical"})
-        console.print("photon transfer: the detector's physical noise model is used "
-                      "(the dataset's is the paper's white noise)")
-    det = scene.detector
-    conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
-    dn, flags = flat_field_pairs(det, scene.ccd, scene.sun.wavelength_nm, conv)
-    result = photon_transfer(dn, flags, det.bias_dn)
-    save_figure(ptc_figure(result.mean_dn, result.var_dn2, result.used,
-                           gain_e_per_dn=result.gain_e_per_dn, read_noise_e=result.read_noise_e,
-                           configured_gain_e_per_dn=det.gain_e_per_dn,
-                           configured_read_noise_e=det.read_noise_e,
-                           title=f"{scene.name}: photon transfer curve"),
-                run_dir / "ptc.png")
+    out_console.print(f"wrote {', '.join(map(str, written))}")
+    if not ptc:
+        return
+    check = photon_transfer_check(run_dir)
+    if check.note:
+        console.print(check.note)
     table = Table(title="photon transfer curve", show_header=True)
     for col in ("", "recovered", "configured", "difference"):
         table.add_column(col)
-    r = result
-    table.add_row("gain (e-/DN)", f"{r.gain_e_per_dn:.4f} +- {r.gain_error_e_per_dn:.4f}",
-                  f"{det.gain_e_per_dn:g}",
-                  f"{100 * (result.gain_e_per_dn / det.gain_e_per_dn - 1):+.2f} %")
-    table.add_row("read noise (e-)", f"{r.read_noise_e:.3f} +- {r.read_noise_error_e:.3f}",
-                  f"{det.read_noise_e:g}",
-                  f"{100 * (result.read_noise_e / det.read_noise_e - 1):+.2f} %"
-                  if det.read_noise_e else "-")
+    for row in check.rows:
+        table.add_row(*row)
     out_console.print(table)
-    out_console.print(f"wrote {run_dir / 'ptc.png'}")
+    out_console.print(f"wrote {check.figure}")
 
 
 def _spec(estimator: str, threshold_fraction: float | None, threshold: float | None):
@@ -390,42 +306,19 @@ def reproduce(
 @_guarded
 def coupling(run_dir: Annotated[Path, typer.Argument(help="a two-axis render (channels xy)")]):
     """Cross-axis coupling of a two-axis render, before and after a 2-D calibration."""
-    import numpy as np
+    from sunstrip.inspect_job import CENTRAL_DEG, coupling_check
 
-    from sunstrip.dataset import DatasetError, atomic_write_json
-    from sunstrip.exr_read import read_channel
-    from sunstrip.render_job import FRAMES, load_dataset
-    from validation.plots import coupling_figure, save_figure
-    from validation.two_axis import coupling_study
-
-    manifest, frames_x = load_dataset(run_dir)
-    scene = manifest["scene"]
-    if scene["ccd"].get("channels") != "xy":
-        raise DatasetError(f"{run_dir}: not a two-axis render (ccd.channels = \"xy\")")
-    frames_y, _ = read_channel(run_dir / FRAMES, "irradiance_y")
-    sweep = scene["sweep"]
-    result = coupling_study(
-        np.stack([np.asarray(frames_x), np.asarray(frames_y)], axis=1),
-        np.deg2rad(np.asarray(manifest["stage_angle_deg"])),
-        np.deg2rad(np.asarray(manifest["cross_angle_deg"])), count=sweep["count"],
-        cross_count=sweep["cross_count"], pixel_angle_arcsec=scene["pixel_angle_arcsec"])
-    names = ("shift_x", "shift_y", "error_1d_x", "error_1d_y", "error_2d_x", "error_2d_y")
-    central = 0.9  # deg: the image stays whole on the array
-    worst = {f"{n}_max_arcsec": result.worst(n) for n in names} | {
-        f"{n}_max_within_{central}deg_arcsec": result.worst(n, central) for n in names}
-    atomic_write_json(run_dir / "coupling.json", worst)
-    save_figure(coupling_figure(result, title=f"{scene['name']}: cross-axis coupling"),
-                run_dir / "coupling.png")
+    worst, written = coupling_check(run_dir)
     table = Table(title="cross-axis coupling (worst over the grid, arcsec)")
-    for col in ("", "x", "y", f"x, within {central} deg", f"y, within {central} deg"):
+    for col in ("", "x", "y", f"x, within {CENTRAL_DEG} deg", f"y, within {CENTRAL_DEG} deg"):
         table.add_column(col)
     for label, n in (("reading moves with the other angle", "shift"),
                      ("error after 1-D calibration", "error_1d"),
                      ("error after 2-D calibration", "error_2d")):
         table.add_row(label, *(f"{worst[f'{n}_{ax}_max{w}_arcsec']:.3f}"
-                               for w in ("", f"_within_{central}deg") for ax in ("x", "y")))
+                               for w in ("", f"_within_{CENTRAL_DEG}deg") for ax in ("x", "y")))
     out_console.print(table)
-    out_console.print(f"wrote {run_dir / 'coupling.json'}, {run_dir / 'coupling.png'}")
+    out_console.print(f"wrote {', '.join(map(str, written))}")
 
 
 @app.command()
