@@ -34,6 +34,9 @@ from sunstrip.exr_format import (
     zip_encode,
 )
 
+_TABLE_ROWS = 1 << 20
+"""Offset-table entries computed and written at a time."""
+
 
 class ExrRowWriter:
     """Write a scanline EXR in row blocks; atomic on :meth:`close`.
@@ -101,9 +104,7 @@ class ExrRowWriter:
         n_sparse = self.parts[1].chunk_count(self.height) if sparse else 0
         self._sparse_table = len(header) + 8 * self.height
         self._start = self._sparse_table + 8 * n_sparse
-        offsets = self._start + np.arange(self.height, dtype=np.uint64) * np.uint64(
-            self.row_dtype.itemsize)
-        self._sparse_offsets: list[int] = []
+        self._sparse_done = 0
         self._zero_chunks: dict[int, bytes] = {}
         self.rows_written = 0
         self._closed = False
@@ -111,8 +112,11 @@ class ExrRowWriter:
         self._file = open(self._tmp, "xb")  # closed in close() / abort()
         try:
             self._file.write(header)
-            self._file.write(offsets.astype("<u8").tobytes())
-            self._file.write(bytes(8 * n_sparse))  # filled in by close()
+            for first in range(0, self.height, _TABLE_ROWS):  # in pieces: bounded memory
+                rows = np.arange(first, min(first + _TABLE_ROWS, self.height), dtype=np.uint64)
+                offsets = np.uint64(self._start) + rows * np.uint64(self.row_dtype.itemsize)
+                self._file.write(offsets.astype("<u8").tobytes())
+            self._file.write(bytes(8 * n_sparse))  # filled in by append_sparse()
         except BaseException:
             self.abort()
             raise
@@ -179,7 +183,7 @@ class ExrRowWriter:
         """
         if self._closed or self.rows_written != self.height or len(self.parts) < 2:
             raise ValueError(f"{self.path}: append_sparse() needs allocate() on a two-part file")
-        done = len(self._sparse_offsets)
+        done = self._sparse_done
         if first_row != done * ZIP_LINES:
             raise ValueError(f"{self.path}: sparse rows from {first_row}, expected "
                              f"{done * ZIP_LINES}")
@@ -193,9 +197,12 @@ class ExrRowWriter:
         heads[:, 1] = (done + np.arange(len(payloads))) * ZIP_LINES
         heads[:, 2] = sizes
         ends = self._file.tell() + np.cumsum(sizes + 12)
-        self._sparse_offsets += (ends - sizes - 12).tolist()
         self._file.write(b"".join(b for pair in zip(heads, payloads, strict=True)
                                   for b in (pair[0].tobytes(), pair[1])))
+        # their offsets straight into the table: memory does not grow with the file
+        os.pwrite(self._file.fileno(), (ends - sizes - 12).astype("<u8").tobytes(),
+                  self._sparse_table + 8 * done)
+        self._sparse_done += len(payloads)
 
     def _zero_chunk(self, index: int) -> bytes:
         """The payload of sparse chunk ``index`` when all zero (one per line count)."""
@@ -205,8 +212,8 @@ class ExrRowWriter:
         return self._zero_chunks[lines]
 
     def close(self) -> None:
-        """Finish: check the row counts, write the sparse offset table, flush, fsync
-        (``durable``) and rename onto the target.
+        """Finish: check the row counts, flush, fsync (``durable``) and rename onto the
+        target.
 
         On any failure the temp file is removed and the target is left untouched.
         """
@@ -215,15 +222,11 @@ class ExrRowWriter:
         if self.rows_written != self.height:
             self.abort()
             raise ValueError(f"{self.path}: {self.rows_written} of {self.height} rows written")
-        if len(self.parts) > 1 and len(self._sparse_offsets) != self.parts[1].chunk_count(
-                self.height):
+        if len(self.parts) > 1 and self._sparse_done != self.parts[1].chunk_count(self.height):
             self.abort()
-            raise ValueError(f"{self.path}: {len(self._sparse_offsets) * ZIP_LINES} of "
+            raise ValueError(f"{self.path}: {self._sparse_done * ZIP_LINES} of "
                              f"{self.height} sparse rows written")
         try:
-            if self._sparse_offsets:
-                self._file.seek(self._sparse_table)
-                self._file.write(np.asarray(self._sparse_offsets, "<u8").tobytes())
             self._file.flush()
             if self.durable:
                 os.fsync(self._file.fileno())

@@ -164,3 +164,13 @@ def test_a_full_disk_fails_at_allocate_in_one_line(tmp_path: Path, monkeypatch) 
     assert str(excinfo.value) == (f"{path}: cannot allocate {writer._start + HEIGHT * 612} "
                                   "bytes (No space left on device)")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_offset_tables_written_in_pieces_are_whole(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr("sunstrip.exr_write._TABLE_ROWS", 7)
+    dense, sparse = _data()
+    path = tmp_path / "exposed.exr"
+    _write(path, dense, sparse)
+    exr = OpenEXR.File(str(path), separate_channels=True)
+    assert np.array_equal(exr.parts[0].channels["dn"].pixels, dense["dn"])
+    assert np.array_equal(ExrRows(path).read_part("flags")["flags"], sparse["flags"])
