@@ -135,3 +135,26 @@ def test_inspect_shows_exposure_and_draws_the_ptc(rendered):
     assert "realizations" in result.output and "photon transfer" in result.output
     for name in ("strips.png", "exposed.png", "ptc.png"):
         assert (rendered / name).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("damage", ["truncated", "flags_chunk", "not_exr"])
+def test_damaged_exposed_file_is_one_line_for_its_readers(rendered, tmp_path, damage):
+    import shutil
+
+    assert _expose(rendered, "--realizations", "2").exit_code == 0
+    run = tmp_path / damage
+    shutil.copytree(rendered, run)
+    exposed = run / "exposed.exr"
+    data = bytearray(exposed.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 2]
+    elif damage == "flags_chunk":
+        data[-5] ^= 0xFF  # inside the last deflated chunk of the flags part
+    else:
+        data = bytearray(b"not an exr")
+    exposed.write_bytes(bytes(data))
+    for args in (["inspect", str(run)], ["calibrate", str(run), "--out", str(tmp_path / "c.json")]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, result.output
+        text = result.output.strip()
+        assert "exposed.exr" in text and len(text.splitlines()) == 1 and "Traceback" not in text
