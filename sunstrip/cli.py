@@ -152,8 +152,9 @@ def expose(
     finally:
         bar.stop()
     info = manifest["exposure"]
+    size_mib = (run_dir / EXPOSED).stat().st_size / 2**20
     console.print(f"wrote {run_dir / EXPOSED} ({manifest['n_frames']} frames x "
-                  f"{realizations} realizations, "
+                  f"{realizations} realizations, {size_mib:.1f} MiB, "
                   f"{info['wall_time_s']:.2f} s, {info['strips_per_s']:.3g} strips/s)")
 
 
