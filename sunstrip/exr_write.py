@@ -347,7 +347,7 @@ class SparseTarget:
         busy = np.zeros(full + (tail > 0), bool)
         for a in arrays:
             bits = a.view(f"u{a.itemsize}")
-            busy[:full] |= bits[:full * ZIP_LINES].reshape(full, -1).any(axis=1)
+            busy[:full] |= bits[:full * ZIP_LINES].reshape(full, ZIP_LINES * self.width).any(1)
             if tail:
                 busy[full] |= bits[full * ZIP_LINES:].any()
         out: list[bytes | None] = [None] * busy.size

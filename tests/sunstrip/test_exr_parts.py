@@ -174,3 +174,23 @@ def test_offset_tables_written_in_pieces_are_whole(tmp_path: Path, monkeypatch) 
     exr = OpenEXR.File(str(path), separate_channels=True)
     assert np.array_equal(exr.parts[0].channels["dn"].pixels, dense["dn"])
     assert np.array_equal(ExrRows(path).read_part("flags")["flags"], sparse["flags"])
+
+
+@pytest.mark.parametrize("height", [1, 5, 16, 17])
+def test_short_images_round_trip(tmp_path: Path, height: int) -> None:
+    rng = np.random.default_rng(height)
+    dn = rng.integers(0, 4096, (height, 3)).astype(np.uint32)
+    flags = np.zeros((height, 3), np.float16)
+    flags[-1, 1] = 2
+    path = tmp_path / "short.exr"
+    with ExrRowWriter(path, 3, height, {"dn": np.uint32}, {}, sparse={"flags": np.float16},
+                      part_names=("dn", "flags")) as writer:
+        target = writer.allocate()
+        rows = target.empty_rows(0, height)
+        rows["dn"] = dn
+        target.write(rows)
+        writer.append_sparse(0, writer.sparse_target().encode(0, {"flags": flags}))
+    exr = OpenEXR.File(str(path), separate_channels=True)
+    assert np.array_equal(exr.parts[0].channels["dn"].pixels, dn)
+    assert np.array_equal(exr.parts[1].channels["flags"].pixels, flags)
+    assert np.array_equal(ExrRows(path).read_part("flags")["flags"], flags)
