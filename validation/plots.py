@@ -21,6 +21,18 @@ _DEFAULT_PROFILE_COUNT = 5
 _PNG_DPI = 120
 
 
+def style_axes(ax, xlabel: str | None = None, ylabel: str | None = None, title: str | None = None,
+           legend: bool = False) -> None:
+    """Labels, title, a light grid and (optionally) a small legend."""
+    for value, setter in ((xlabel, ax.set_xlabel), (ylabel, ax.set_ylabel),
+                          (title, ax.set_title)):
+        if value is not None:
+            setter(value)
+    ax.grid(True, which="both" if ax.get_xscale() == "log" else "major", linewidth=0.3)
+    if legend:
+        ax.legend(fontsize="small")
+
+
 def _default_profile_rows(n_rows: int) -> list[int]:
     """Return up to five row indices spread evenly from the first row to the last."""
     count = min(_DEFAULT_PROFILE_COUNT, n_rows)

@@ -17,7 +17,7 @@ from centroid.estimators import NO_SUN, SATURATED
 from centroid.registry import EstimatorSpec, estimate
 from detector.model import conversion, signal_dn
 from scenes.schema import Scene
-from validation import figures
+from validation import budget_figures, figures
 from validation.budget import EDGE_MAX_ERROR_PX, eq4_sigma_px, profile_stats
 from validation.cases import Asymmetry, FixedError, Invariance, MethodError, RandomErrorPoint
 from validation.experiment import Experiment
@@ -218,12 +218,12 @@ def write_report(r: Results, out: Path) -> Document:
         "fig4_output_5arcmin.png": figures.fig4_output_vs_angle(r.experiment),
         "fig5_output_60arcsec.png": figures.fig5_fine_output(*r.fine),
         "error_vs_angle.png": figures.error_vs_angle(r.experiment),
-        "s_curve.png": figures.s_curve(r.method, px),
-        "sigma_vs_delta.png": figures.sigma_vs_delta(r.random_deltas + r.random, px),
-        "efficiency.png": figures.efficiency(r.random + r.random_deltas),
-        "fixed_error.png": figures.fixed_error_figure(r.fixed),
-        "invariance.png": figures.invariance_figure(r.invariance, px),
-        "asymmetry.png": figures.asymmetry_figure(r.asymmetry, px),
+        "s_curve.png": budget_figures.s_curve(r.method, px),
+        "sigma_vs_delta.png": budget_figures.sigma_vs_delta(r.random_deltas + r.random, px),
+        "efficiency.png": budget_figures.efficiency(r.random + r.random_deltas),
+        "fixed_error.png": budget_figures.fixed_error_figure(r.fixed),
+        "invariance.png": budget_figures.invariance_figure(r.invariance, px),
+        "asymmetry.png": budget_figures.asymmetry_figure(r.asymmetry, px),
         "coupling.png": coupling_figure(r.coupling, title="cross-axis coupling"),
     }
     for name, fig in figs.items():
