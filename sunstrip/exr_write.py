@@ -116,7 +116,8 @@ class ExrRowWriter:
                 rows = np.arange(first, min(first + _TABLE_ROWS, self.height), dtype=np.uint64)
                 offsets = np.uint64(self._start) + rows * np.uint64(self.row_dtype.itemsize)
                 self._file.write(offsets.astype("<u8").tobytes())
-            self._file.write(bytes(8 * n_sparse))  # filled in by append_sparse()
+            # the sparse table: sized by allocate(), filled in by append_sparse()
+            self._file.seek(8 * n_sparse, os.SEEK_CUR)
         except BaseException:
             self.abort()
             raise
