@@ -29,13 +29,17 @@ from validation.plots import (
 from validation.profile import centroid_px
 from validation.two_axis import coupling_study
 
+_ANGLE_NAMES = {"x": "stage angle", "y": "cross angle"}
+
 CENTRAL_DEG = 0.9
 """Half-width (deg) of the central field of the coupling check: the image stays whole."""
 
 
 def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
     """The scene's name, the summary rows of a run directory and the figures written
-    (``strips.png``; ``exposed.png`` too once exposed)."""
+    (``strips.png``; ``exposed.png`` too once exposed; ``strips_y.png`` and
+    ``exposed_y.png`` for a two-axis head's y channel). A two-axis grid is drawn as two
+    slices: each channel against its own angle, the other angle nearest to 0."""
     manifest, frames = load_dataset(run_dir)
     angles = np.asarray(manifest["stage_angle_deg"])
     scene = manifest["scene"]
@@ -56,32 +60,54 @@ def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
         ("render wall time", f"{manifest['wall_time_s']:.2f} s ({manifest['variant']})"),
         ("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())),
     ]
+    channels = [("x", "", frames, angles, slice(None))]
+    if scene["ccd"].get("channels") == "xy":  # the y channel: another CCD, the cross angle
+        frames_y, _ = read_channel(run_dir / FRAMES, "irradiance_y")
+        cross = np.asarray(manifest["cross_angle_deg"])
+        # a grid: each channel drawn along its own angle, the other one nearest to 0
+        channels = [("x", "", frames, angles, _nearest_zero(cross)),
+                    ("y", "_y", frames_y, cross, _nearest_zero(angles))]
+        rows.append(("peak irradiance (y)", f"{frames_y.max():.4g} {IRRADIANCE_UNITS}"))
     written = []
     if "exposure" in manifest:
-        rows += _exposure_rows(run_dir, manifest, angles, title=scene["name"])
-        written.append(run_dir / "exposed.png")
-    fig = strips_figure(frames, angles, title=f"{scene['name']}: irradiance strips",
-                        units=IRRADIANCE_UNITS)
-    save_figure(fig, run_dir / "strips.png")
-    return scene["name"], rows, [run_dir / "strips.png", *written]
+        info, det = manifest["exposure"], manifest["exposure"]["detector"]
+        rows += [("exposed", f"{len(frames)} frames x {info['realizations']} realizations, "
+                             f"noise seed {info['noise_seed']}, {det['noise_model']} noise")]
+        for name, suffix, _, channel_angles, shown in channels:
+            rows += _exposure_rows(run_dir, name, channel_angles, shown, det,
+                                   len(channels) > 1, title=scene["name"])
+            written.append(run_dir / f"exposed{suffix}.png")
+        rows.append(("expose wall time", f"{info['wall_time_s']:.2f} s "
+                                         f"({info['strips_per_s']:.3g} strips/s)"))
+    for name, suffix, channel_frames, channel_angles, shown in channels:
+        label = f" ({name} channel)" if len(channels) > 1 else ""
+        fig = strips_figure(channel_frames[shown], channel_angles[shown], units=IRRADIANCE_UNITS,
+                            title=f"{scene['name']}: irradiance strips{label}",
+                            angle_name=_ANGLE_NAMES[name])
+        save_figure(fig, run_dir / f"strips{suffix}.png")
+        written.insert(0, run_dir / f"strips{suffix}.png")
+    return scene["name"], rows, sorted(written)
 
 
-def _exposure_rows(run_dir: Path, manifest: dict, angles, title: str) -> list[tuple[str, str]]:
-    _, dn, flags = load_exposed(run_dir)
-    info = manifest["exposure"]
-    det = info["detector"]
+def _nearest_zero(other_angle_deg: np.ndarray) -> np.ndarray:
+    """Rows of a grid sweep whose other angle is the one nearest to 0 (a 1-D slice)."""
+    nearest = other_angle_deg[np.argmin(np.abs(other_angle_deg))]
+    return np.flatnonzero(other_angle_deg == nearest)
+
+
+def _exposure_rows(run_dir: Path, channel: str, angles, shown, det: dict, named: bool, *,
+                   title: str) -> list[tuple[str, str]]:
+    _, dn, flags = load_exposed(run_dir, channel)
     first = np.asarray(dn[:, 0])
-    save_figure(exposed_figure(first, flags[:, 0], angles,
-                               title=f"{title}: exposed frames (realization 0)"),
-                run_dir / "exposed.png")
+    suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
+    save_figure(exposed_figure(first[shown], flags[shown, 0], angles[shown],
+                               angle_name=_ANGLE_NAMES[channel],
+                               title=f"{title}: exposed frames{label} (realization 0)"),
+                run_dir / f"exposed{suffix}.png")
     return [
-        ("exposed", f"{dn.shape[0]} frames x {dn.shape[1]} realizations, noise seed "
-                    f"{info['noise_seed']}, {det['noise_model']} noise"),
-        ("DN range", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit ADC, "
-                     f"bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
-        ("flagged pixels", f"{int(np.count_nonzero(flags))} of {dn.size}"),
-        ("expose wall time", f"{info['wall_time_s']:.2f} s ({info['strips_per_s']:.3g} "
-                             "strips/s)"),
+        (f"DN range{label}", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit "
+                             f"ADC, bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
+        (f"flagged pixels{label}", f"{int(np.count_nonzero(flags))} of {dn.size}"),
     ]
 
 

@@ -73,6 +73,8 @@ def strips_figure(
     profile_rows: Sequence[int] | None = None,
     title: str = "",
     units: str = "W m^-2 nm^-1",
+    quantity: str = "irradiance",
+    angle_name: str = "stage angle",
 ) -> Figure:
     """Plot a strip stack as an image next to a few of its profiles.
 
@@ -93,7 +95,11 @@ def strips_figure(
     title : str, optional
         Figure title; none when empty.
     units : str, optional
-        Irradiance units for the colorbar and profile axis labels.
+        Units of the values for the colorbar and profile axis labels.
+    quantity : str, optional
+        What the values are, for the profile axis ("irradiance", "output").
+    angle_name : str, optional
+        What the row angle is ("stage angle"; "cross angle" for a y channel).
 
     Returns
     -------
@@ -124,7 +130,7 @@ def strips_figure(
     )
     fig.colorbar(image, ax=ax_image, label=units)
     ax_image.set_xlabel("pixel index")
-    ax_image.set_ylabel("stage angle [deg]")
+    ax_image.set_ylabel(f"{angle_name} [deg]")
     ax_image.set_title("strip stack")
 
     pixel_index = np.arange(n_pixels)
@@ -132,26 +138,27 @@ def strips_figure(
         ax_profiles.plot(pixel_index, irradiance[row], label=f"{stage_angle_deg[row]:.2f} deg")
     ax_profiles.set_xlim(-0.5, n_pixels - 0.5)
     ax_profiles.set_xlabel("pixel index")
-    ax_profiles.set_ylabel(f"irradiance [{units}]")
+    ax_profiles.set_ylabel(f"{quantity} [{units}]")
     ax_profiles.set_title("profiles")
     if rows:
-        ax_profiles.legend(title="stage angle", fontsize="small")
+        ax_profiles.legend(title=angle_name, fontsize="small")
     if title:
         fig.suptitle(title)
     return fig
 
 
 def exposed_figure(dn: np.ndarray, flags: np.ndarray, stage_angle_deg: np.ndarray, *,
-                   title: str = "") -> Figure:
+                   title: str = "", angle_name: str = "stage angle") -> Figure:
     """The exposed frames (first realization) as a strip stack, with flagged pixels marked.
 
     Parameters
     ----------
     dn : (n_frames, n_pixels) ADC output in DN
     flags : (n_frames, n_pixels) saturation / clipping bits (non-zero is marked red)
-    stage_angle_deg : (n_frames,) stage angles in deg
+    stage_angle_deg : (n_frames,) stage angles in deg (``angle_name``: what they are)
     """
-    fig = strips_figure(np.asarray(dn, np.float64), stage_angle_deg, title=title, units="DN")
+    fig = strips_figure(np.asarray(dn, np.float64), stage_angle_deg, title=title, units="DN",
+                        quantity="output", angle_name=angle_name)
     ax = fig.axes[0]
     rows, cols = np.nonzero(np.asarray(flags))
     if len(rows):

@@ -99,6 +99,11 @@ def test_two_axis_dataset_reduces_both_channels(tmp_path):
     _, dn_x, _ = load_exposed(out, "x")
     _, dn_y, _ = load_exposed(out, "y")
     assert dn_x.shape == dn_y.shape and not np.array_equal(dn_x, dn_y)
+    result = runner.invoke(app, ["inspect", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "DN range (y)" in result.output and "flagged pixels (x)" in result.output
+    for name in ("strips.png", "strips_y.png", "exposed.png", "exposed_y.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG", name
     for channel in ("x", "y"):
         cal = tmp_path / f"cal_{channel}.json"
         result = runner.invoke(app, ["calibrate", str(out), "--out", str(cal),
