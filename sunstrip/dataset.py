@@ -41,6 +41,7 @@ import OpenEXR
 
 __all__ = [
     "DatasetError",
+    "atomic_text_writer",
     "atomic_write_bytes",
     "atomic_write_json",
     "read_strips_exr",
@@ -118,6 +119,24 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     try:
         with open(tmp, "xb") as f:
             f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_text_writer(path: str | os.PathLike[str]):
+    """A text file to write in pieces, renamed onto ``path`` (after an fsync) only when
+    the block ends without an exception; otherwise the temp file is removed and the
+    target is left untouched (as :func:`atomic_write_bytes`, for outputs too large to
+    hold in memory)."""
+    tmp = _temp_path(path, ".tmp")
+    try:
+        with open(tmp, "x", encoding="utf-8", newline="") as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -190,13 +190,11 @@ def _add_flags(writer: ExrRowWriter, progress, first_row: int, n: int,
         progress(n)
 
 
-def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.ndarray]:
-    """Manifest, DN frames (n_frames, K, n_pixels) and flags of an exposed run directory
-    (``channel`` "y": a two-axis head's y channel).
-
-    The DN frames are a read-only uint32 memory map; the flags are read into a uint8
-    array of the same shape (their bits, as the detector's ``FULL_WELL`` etc.).
-    """
+def open_exposed(out: Path, channel: str = "x"):
+    """Manifest, DN frames (n_frames, K, n_pixels) as a read-only uint32 memory map, and a
+    reader of the flags: ``flags(f0, f1)`` gives frames f0 .. f1 - 1, (f1 - f0, K,
+    n_pixels) uint8 (their bits, as the detector's ``FULL_WELL`` etc.). ``channel`` "y":
+    a two-axis head's y channel. Memory stays bounded by what is read."""
     manifest, _ = load_dataset(out)
     info = manifest.get("exposure")
     if not info:
@@ -210,8 +208,23 @@ def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.nd
         raise DatasetError(f"{out / EXPOSED}: {rows.height} x {rows.width} does not match "
                            f"the manifest ({shape[0]} frames x {k} x {n_pix})")
     suffix = channel_suffix(channel, manifest)
-    flags = rows.read_part("flags")["flags" + suffix]
-    return manifest, rows["dn" + suffix].reshape(shape), np.asarray(flags, np.uint8).reshape(shape)
+
+    def flags(f0: int, f1: int) -> np.ndarray:
+        part = rows.read_part("flags", (f0 * k, f1 * k))["flags" + suffix]
+        return np.asarray(part, np.uint8).reshape(f1 - f0, k, n_pix)
+
+    return manifest, rows["dn" + suffix].reshape(shape), flags
+
+
+def load_exposed(out: Path, channel: str = "x") -> tuple[dict, np.ndarray, np.ndarray]:
+    """Manifest, DN frames (n_frames, K, n_pixels) and flags of an exposed run directory
+    (``channel`` "y": a two-axis head's y channel).
+
+    The DN frames are a read-only uint32 memory map; the flags are read whole into a
+    uint8 array of the same shape (see :func:`open_exposed` to read them in pieces).
+    """
+    manifest, dn, flags = open_exposed(out, channel)
+    return manifest, dn, flags(0, dn.shape[0])
 
 
 def channel_suffix(channel: str, manifest: dict) -> str:

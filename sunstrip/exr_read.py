@@ -100,11 +100,12 @@ class ExrRows:
             raise DatasetError(f"{self.path}: no channel {channel!r}")
         return self._map[channel]
 
-    def read_part(self, part: str) -> dict[str, np.ndarray]:
-        """Decode a ZIP (or uncompressed) part of a multi-part file whole: its channels
-        as (height, width) arrays.
+    def read_part(self, part: str, rows: tuple[int, int] | None = None
+                  ) -> dict[str, np.ndarray]:
+        """Decode a ZIP (or uncompressed) part of a multi-part file: its channels as
+        (height, width) arrays, or only rows ``first .. last - 1`` of them (``rows``).
 
-        Memory: the decoded part. Identical chunks (all-zero ones, typically) are inflated
+        Memory: the rows decoded. Identical chunks (all-zero ones, typically) are inflated
         once.
         """
         name = str(self.path)
@@ -126,7 +127,10 @@ class ExrRows:
         if n_chunks != -(-self.height // lines):
             raise DatasetError(f"{name}: part {part!r}: {n_chunks} chunks for "
                                f"{self.height} lines")
-        out = np.empty(self.height, line_dtype)
+        first, last = (0, self.height) if rows is None else rows
+        if not 0 <= first <= last <= self.height:
+            raise ValueError(f"rows {first}..{last} outside 0..{self.height}")
+        out = np.empty(last - first, line_dtype)
         cache: dict[bytes, bytes] = {}
         try:
             with open(self.path, "rb") as f:
@@ -134,7 +138,8 @@ class ExrRows:
                 table = np.frombuffer(f.read(8 * n_chunks), "<u8")
                 if table.size != n_chunks:
                     raise DatasetError(f"{name}: truncated (offset table of {part!r})")
-                for i, offset in enumerate(table.tolist()):
+                for i in range(first // lines, -(-last // lines)):
+                    offset = int(table[i])
                     lo = i * lines
                     hi = min(lo + lines, self.height)
                     raw_size = (hi - lo) * line_dtype.itemsize
@@ -148,7 +153,8 @@ class ExrRows:
                         if data not in cache:
                             cache[data] = zip_decode(data, raw_size)
                         data = cache[data]
-                    out[lo:hi] = np.frombuffer(data, line_dtype)
+                    a, b = max(lo, first), min(hi, last)
+                    out[a - first:b - first] = np.frombuffer(data, line_dtype)[a - lo:b - lo]
         except (zlib.error, ValueError):
             raise DatasetError(f"{name}: corrupt chunk data in part {part!r}") from None
         except OSError as exc:

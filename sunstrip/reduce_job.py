@@ -9,7 +9,6 @@ Estimators that need a noise-free reference (template, phase) build it from
 from __future__ import annotations
 
 import csv
-import io
 import json
 from pathlib import Path
 
@@ -19,12 +18,14 @@ from centroid.angles import position_to_angle
 from centroid.calibration import ARCMIN, Calibration, fit_calibration
 from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
-from sunstrip.dataset import DatasetError, atomic_write_bytes
-from sunstrip.expose_job import EXPOSED, channel_suffix, load_exposed
+from sunstrip.dataset import DatasetError, atomic_text_writer
+from sunstrip.expose_job import EXPOSED, channel_suffix, open_exposed
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, load_dataset
 
 ARCSEC = ARCMIN / 60
+CHUNK_STRIPS = 1 << 16
+"""Strips estimated at a time (memory: ~4 MB of DN per 1e4 strips)."""
 
 
 def reference_from_frames(frames: np.ndarray) -> Reference:
@@ -53,14 +54,21 @@ def measure(out: Path, spec: EstimatorSpec, channel: str = "x"):
         frames, _ = read_channel(out / FRAMES, "irradiance" + suffix)
     reference = reference_from_frames(frames) if spec.name in NEEDS_REFERENCE else None
     if (out / EXPOSED).exists() and "exposure" in manifest:
-        _, dn, flags = load_exposed(out, channel)
-        strips, saturated, source = np.asarray(dn, np.float32), np.asarray(flags), "exposed"
+        _, dn, flags = open_exposed(out, channel)
+        source = "exposed"
     else:
-        strips, saturated, source = np.asarray(frames)[:, None, :], None, "irradiance"
-    est = estimate(spec, strips, saturated=saturated, reference=reference)
+        dn, flags, source = np.asarray(frames)[:, None, :], None, "irradiance"
+    n, k = dn.shape[:2]
+    pos, flag = np.empty((n, k)), np.empty((n, k), np.int64)
+    step = max(1, CHUNK_STRIPS // k)  # frames at a time: memory bounded by the chunk
+    for f0 in range(0, n, step):
+        f1 = min(f0 + step, n)
+        est = estimate(spec, np.asarray(dn[f0:f1], np.float32),
+                       saturated=None if flags is None else flags(f0, f1), reference=reference)
+        pos[f0:f1], flag[f0:f1] = est.position_px, est.flag
     key = "cross_angle_deg" if suffix else "stage_angle_deg"
     truth = np.deg2rad(np.asarray(manifest[key], dtype=np.float64))
-    return manifest, est.position_px, est.flag, truth, source
+    return manifest, pos, flag, truth, source
 
 
 def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_linear",
@@ -113,20 +121,19 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
         angle = cal(pos)
     n, k = pos.shape
     err = (angle - truth[:, None]) / ARCSEC
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    # the y channel measures the cross angle: its column says so
-    w.writerow(COLUMNS if channel == "x" else
-               tuple("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
     deg = np.rad2deg(truth)
-    for f in range(n):
-        for r in range(k):
-            p = pos[f, r]
-            w.writerow([f, r, repr(float(deg[f])), f"{truth[f] / ARCSEC:.6f}",
-                        "" if np.isnan(angle[f, r]) else f"{angle[f, r] / ARCSEC:.6f}",
-                        "" if np.isnan(err[f, r]) else f"{err[f, r]:.6f}",
-                        "" if np.isnan(p) else f"{p:.6f}", int(flag[f, r])])
-    atomic_write_bytes(csv_path, buf.getvalue().encode())
+    with atomic_text_writer(csv_path) as f:
+        w = csv.writer(f, lineterminator="\n")
+        # the y channel measures the cross angle: its column says so
+        w.writerow(COLUMNS if channel == "x" else
+                   tuple("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
+        for fr in range(n):
+            for r in range(k):
+                p = pos[fr, r]
+                w.writerow([fr, r, repr(float(deg[fr])), f"{truth[fr] / ARCSEC:.6f}",
+                            "" if np.isnan(angle[fr, r]) else f"{angle[fr, r] / ARCSEC:.6f}",
+                            "" if np.isnan(err[fr, r]) else f"{err[fr, r]:.6f}",
+                            "" if np.isnan(p) else f"{p:.6f}", int(flag[fr, r])])
     ok = (flag == 0) & np.isfinite(err)
     e = err[ok]
     return {"source": source, "strips": int(n * k), "valid": int(ok.sum()),

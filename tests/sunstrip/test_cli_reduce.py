@@ -72,6 +72,31 @@ def test_exposed_data_and_other_estimators(run, tmp_path):
         assert np.sqrt(np.mean(err**2)) < (40.0 if name == "edge_midpoint" else 10.0)
 
 
+def test_reduce_in_small_pieces_writes_the_same_file(run, tmp_path, monkeypatch):
+    import sunstrip.reduce_job as job
+
+    assert runner.invoke(app, ["expose", str(run), "--realizations", "3",
+                               "--detector", str(_small_well(tmp_path))]).exit_code == 0
+    whole = tmp_path / "whole.csv"
+    assert runner.invoke(app, ["reduce", str(run), "--out", str(whole)]).exit_code == 0
+    monkeypatch.setattr(job, "CHUNK_STRIPS", 7)  # 2 frames x 3 realizations a piece
+    pieces = tmp_path / "pieces.csv"
+    assert runner.invoke(app, ["reduce", str(run), "--out", str(pieces)]).exit_code == 0
+    a, b = _rows(whole), _rows(pieces)
+    assert [(r["frame"], r["realization"], r["flag"]) for r in a] == [
+        (r["frame"], r["realization"], r["flag"]) for r in b]
+    # float32 sums differ in the last bits with the batch's shape, nothing more
+    pa, pb = (np.array([float(r["position_px"] or "nan") for r in rows]) for rows in (a, b))
+    np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-4)
+    assert any(int(r["flag"]) & 4 for r in a)  # saturated strips came through the pieces
+
+
+def _small_well(tmp_path):
+    det = tmp_path / "det.toml"
+    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the peak (~1e4 e-) saturates
+    return det
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["calibrate", "{run}", "--out", "{tmp}/c.json", "--estimator", "magic"], "--estimator"),
     (["calibrate", "{run}", "--out", "{tmp}/c.json", "--kind", "cubic"], "--kind"),

@@ -12,6 +12,7 @@ import pytest
 
 from sunstrip.dataset import (
     DatasetError,
+    atomic_text_writer,
     atomic_write_bytes,
     atomic_write_json,
     read_strips_exr,
@@ -255,3 +256,16 @@ def test_directory_is_not_readable(tmp_path: Path) -> None:
     with pytest.raises(DatasetError) as excinfo:
         read_strips_exr(tmp_path)
     _assert_one_line_error(excinfo, tmp_path, "cannot read")
+
+
+def test_atomic_text_writer_renames_only_a_finished_file(tmp_path: Path) -> None:
+    path = tmp_path / "angles.csv"
+    path.write_text("old\n")
+    with pytest.raises(RuntimeError):
+        with atomic_text_writer(path) as f:
+            f.write("half a file")
+            raise RuntimeError("interrupted")
+    assert path.read_text() == "old\n" and _listing(tmp_path) == ["angles.csv"]
+    with atomic_text_writer(path) as f:
+        f.write("a,b\n1,2\n")
+    assert path.read_text() == "a,b\n1,2\n" and _listing(tmp_path) == ["angles.csv"]

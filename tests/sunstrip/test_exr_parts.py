@@ -194,3 +194,16 @@ def test_short_images_round_trip(tmp_path: Path, height: int) -> None:
     assert np.array_equal(exr.parts[0].channels["dn"].pixels, dn)
     assert np.array_equal(exr.parts[1].channels["flags"].pixels, flags)
     assert np.array_equal(ExrRows(path).read_part("flags")["flags"], flags)
+
+
+def test_read_part_reads_any_row_range(tmp_path: Path) -> None:
+    dense, sparse = _data()
+    path = tmp_path / "exposed.exr"
+    _write(path, dense, sparse)
+    rows = ExrRows(path)
+    for first, last in ((0, HEIGHT), (20, 22), (15, 33), (HEIGHT - 1, HEIGHT), (7, 7)):
+        got = rows.read_part("flags", (first, last))
+        for name, array in sparse.items():
+            assert np.array_equal(got[name], array[first:last]), (first, last)
+    with pytest.raises(ValueError, match="outside"):
+        rows.read_part("flags", (5, HEIGHT + 1))
