@@ -44,6 +44,8 @@ from sunstrip.render_job import FRAMES, MANIFEST, load_dataset
 EXPOSED = "exposed.exr"
 #: Channel-name suffixes: the x channel's names have none, the y channel's "_y".
 CHANNEL_SUFFIX = ("", "_y")
+CHUNK_STRIPS = 1 << 16
+"""Strips read at a time by the readers of an exposure (reduce, inspect): ~40 MB of DN."""
 FLAG_NOTE = f"flags bits: {FULL_WELL} full well, {ADC_HIGH} ADC clipped high, {ADC_LOW} low"
 
 

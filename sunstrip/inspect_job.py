@@ -16,7 +16,7 @@ from detector.model import conversion
 from detector.ptc import flat_field_pairs, photon_transfer
 from scenes.load import replace, scene_from_resolved
 from sunstrip.dataset import DatasetError, atomic_write_json
-from sunstrip.expose_job import load_exposed
+from sunstrip.expose_job import CHUNK_STRIPS, open_exposed
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, IRRADIANCE_UNITS, load_dataset
 from validation.plots import (
@@ -97,17 +97,24 @@ def _nearest_zero(other_angle_deg: np.ndarray) -> np.ndarray:
 
 def _exposure_rows(run_dir: Path, channel: str, angles, shown, det: dict, named: bool, *,
                    title: str) -> list[tuple[str, str]]:
-    _, dn, flags = load_exposed(run_dir, channel)
+    _, dn, read_flags = open_exposed(run_dir, channel)
+    n, k = dn.shape[:2]
     first = np.asarray(dn[:, 0])
+    step = max(1, CHUNK_STRIPS // k)
+    flags0, flagged = np.empty(first.shape, np.uint8), 0
+    for f0 in range(0, n, step):  # in pieces: bounded memory
+        piece = read_flags(f0, min(f0 + step, n))
+        flags0[f0:f0 + len(piece)] = piece[:, 0]
+        flagged += int(np.count_nonzero(piece))
     suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
-    save_figure(exposed_figure(first[shown], flags[shown, 0], angles[shown],
+    save_figure(exposed_figure(first[shown], flags0[shown], angles[shown],
                                angle_name=_ANGLE_NAMES[channel],
                                title=f"{title}: exposed frames{label} (realization 0)"),
                 run_dir / f"exposed{suffix}.png")
     return [
         (f"DN range{label}", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit "
                              f"ADC, bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
-        (f"flagged pixels{label}", f"{int(np.count_nonzero(flags))} of {dn.size}"),
+        (f"flagged pixels{label}", f"{flagged} of {dn.size}"),
     ]
 
 

@@ -19,13 +19,11 @@ from centroid.calibration import ARCMIN, Calibration, fit_calibration
 from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
 from sunstrip.dataset import DatasetError, atomic_text_writer
-from sunstrip.expose_job import EXPOSED, channel_suffix, open_exposed
+from sunstrip.expose_job import CHUNK_STRIPS, EXPOSED, channel_suffix, open_exposed
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, load_dataset
 
 ARCSEC = ARCMIN / 60
-CHUNK_STRIPS = 1 << 16
-"""Strips estimated at a time (memory: ~4 MB of DN per 1e4 strips)."""
 
 
 def reference_from_frames(frames: np.ndarray) -> Reference:
