@@ -8,7 +8,6 @@ Estimators that need a noise-free reference (template, phase) build it from
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -102,6 +101,24 @@ def load_calibration(path: Path) -> Calibration:
         raise DatasetError(f"{path}: {exc}") from None
 
 
+def _fixed6(values: np.ndarray) -> list[str]:
+    """"%.6f" of each value, "" for NaN."""
+    return ["" if v != v else f"{v:.6f}" for v in values.tolist()]
+
+
+def _csv_lines(f0: int, f1: int, k: int, deg, truth_arcsec, measured_arcsec, err_arcsec, pos,
+               flag) -> list[str]:
+    """The CSV lines of frames f0 .. f1 - 1 (all realizations), column by column."""
+    frame = np.repeat(np.arange(f0, f1), k)
+    cols = [list(map(str, frame.tolist())),
+            list(map(str, np.tile(np.arange(k), f1 - f0).tolist())),
+            [repr(v) for v in deg[frame].tolist()],
+            [f"{v:.6f}" for v in truth_arcsec[frame].tolist()],
+            _fixed6(measured_arcsec[f0:f1].ravel()), _fixed6(err_arcsec[f0:f1].ravel()),
+            _fixed6(pos[f0:f1].ravel()), list(map(str, flag[f0:f1].ravel().tolist()))]
+    return [",".join(row) + "\n" for row in zip(*cols, strict=True)]
+
+
 COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
            "error_arcsec", "position_px", "flag")
 
@@ -121,17 +138,15 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
     err = (angle - truth[:, None]) / ARCSEC
     deg = np.rad2deg(truth)
     with atomic_text_writer(csv_path) as f:
-        w = csv.writer(f, lineterminator="\n")
         # the y channel measures the cross angle: its column says so
-        w.writerow(COLUMNS if channel == "x" else
-                   tuple("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
-        for fr in range(n):
-            for r in range(k):
-                p = pos[fr, r]
-                w.writerow([fr, r, repr(float(deg[fr])), f"{truth[fr] / ARCSEC:.6f}",
-                            "" if np.isnan(angle[fr, r]) else f"{angle[fr, r] / ARCSEC:.6f}",
-                            "" if np.isnan(err[fr, r]) else f"{err[fr, r]:.6f}",
-                            "" if np.isnan(p) else f"{p:.6f}", int(flag[fr, r])])
+        f.write(",".join(COLUMNS if channel == "x" else
+                         ("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
+                + "\n")
+        step = max(1, CHUNK_STRIPS // k)
+        for f0 in range(0, n, step):
+            f1 = min(f0 + step, n)
+            f.writelines(_csv_lines(f0, f1, k, deg, truth / ARCSEC, angle / ARCSEC, err, pos,
+                                    flag))
     ok = (flag == 0) & np.isfinite(err)
     e = err[ok]
     return {"source": source, "strips": int(n * k), "valid": int(ok.sum()),

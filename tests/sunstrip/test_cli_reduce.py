@@ -149,3 +149,20 @@ def test_two_axis_dataset_reduces_both_channels(tmp_path):
     single = runner.invoke(app, ["reduce", str(tmp_path / "two"), "--out",
                                  str(tmp_path / "b.csv"), "--channel", "z"])
     assert single.exit_code == 2 and "--channel" in single.output
+
+
+def test_csv_lines_format_every_column_and_leave_nan_empty():
+    from sunstrip.reduce_job import _csv_lines
+
+    deg = np.array([0.1, -0.25])
+    truth = deg * 3600
+    measured = np.array([[360.0000004, np.nan], [-900.5, -899.25]])
+    err = measured - truth[:, None]
+    pos = np.array([[74.5, np.nan], [60.125, 60.0]])
+    flag = np.array([[0, 1], [0, 2]])
+    lines = _csv_lines(0, 2, 2, deg, truth, measured, err, pos, flag)
+    assert lines == ["0,0,0.1,360.000000,360.000000,0.000000,74.500000,0\n",
+                     "0,1,0.1,360.000000,,,,1\n",
+                     "1,0,-0.25,-900.000000,-900.500000,-0.500000,60.125000,0\n",
+                     "1,1,-0.25,-900.000000,-899.250000,0.750000,60.000000,2\n"]
+    assert _csv_lines(1, 2, 2, deg, truth, measured, err, pos, flag) == lines[2:]
