@@ -25,7 +25,7 @@ from scenes.schema import Scene
 from sunstrip.dataset import atomic_write_bytes, atomic_write_json
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import existing_hash, load_dataset, run_render
-from validation import cases, experiment, summary, tolerances
+from validation import cases, effects, experiment, summary, tolerances
 from validation.two_axis import coupling_study
 
 
@@ -207,10 +207,10 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                        realizations=plan.realizations, include_physical=False)
     say("cases: method, fixed, invariance, asymmetry")
     method = cases.method_error(s_irr, s_angle)
-    ghost = tuple((label, *(cases.band_effect(b, w, np.rad2deg(fixed_angle), method, method,
+    ghost = tuple((label, *(effects.band_effect(b, w, np.rad2deg(fixed_angle), method, method,
                                               threshold_fraction=f) for f in (0.1, 0.0)))
                   for label, (b, w) in stray_fixed.items())
-    spectral = cases.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
+    spectral = effects.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
                                  method, cases.method_error(band_s, s_angle))
     fixed = cases.fixed_error(cal_irr, cal_angle, scene)
     uniform = replace(scene, {"detector.prnu_sigma": 0.0,
@@ -225,7 +225,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     c0 = threshold_centroid(fixed_irr[3:4], threshold_fraction=0.1).position_px[0]
     sunspot_rendered = np.array([threshold_centroid(sp[None], threshold_fraction=0.1)
                                  .position_px[0] - c0 for sp in spots])
-    solar = cases.solar_distance(cal_irr, cal_angle, distances)
+    solar = effects.solar_distance(cal_irr, cal_angle, distances)
     say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
     def render_strips(sc: Scene, angles_rad: np.ndarray) -> np.ndarray:
         return StripTracer(sc, spp=plan.sweep_spp, seed=seed + 6).render(

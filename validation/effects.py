@@ -1,0 +1,94 @@
+"""Physics effects scored against the preset: the solar distance (a 1 AU calibration at
+other distances) and band rendering (against monochrome).
+
+Functions of noise-free rendered strips (W m^-2 nm^-1) and their angles; no Mitsuba here.
+Positions in pixels, angles in rad inside, arcsec in the results.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from centroid.calibration import ARCMIN, fit_calibration
+from centroid.estimators import threshold_centroid
+
+if TYPE_CHECKING:
+    from validation.cases import MethodError
+
+ARCSEC = ARCMIN / 60
+
+
+@dataclass(frozen=True)
+class SolarDistance:
+    """A calibration made at 1 AU applied at other distances (noise-free centroids).
+
+    Attributes
+    ----------
+    label, au : each distance's name and value
+    max_central_arcsec : largest error within +-``central_deg``
+    max_arcsec : largest error over the whole field (truncated images included)
+    """
+
+    label: tuple[str, ...]
+    au: tuple[float, ...]
+    central_deg: float
+    max_central_arcsec: np.ndarray
+    max_arcsec: np.ndarray
+
+
+def solar_distance(cal_irr: np.ndarray, cal_angle_rad: np.ndarray, others, *,
+                   central_deg: float = 0.8, threshold_fraction: float = 0.1,
+                   segment_arcmin: float = 5.0) -> SolarDistance:
+    """Calibrate on the 1 AU sweep; score sweeps at other distances with it.
+
+    ``others``: sequence of (label, au, irradiance, angle_rad). The centroid is immune to
+    a symmetric change of the image to first order (the disc grows by 1.7 % from 1 AU to
+    perihelion); what moves is the S-curve and, above all, the truncated centroid, whose
+    value depends on how much of the disc is left.
+    """
+    est = threshold_centroid(cal_irr, threshold_fraction=threshold_fraction)
+    cal = fit_calibration(est.position_px, cal_angle_rad, segment_rad=segment_arcmin * ARCMIN)
+    labels, aus, central, whole = [], [], [], []
+    for label, au, irr, angle in others:
+        pos = threshold_centroid(irr, threshold_fraction=threshold_fraction).position_px
+        err = (cal(pos) - angle) / ARCSEC
+        inside = np.abs(angle) <= np.deg2rad(central_deg)
+        labels.append(label)
+        aus.append(float(au))
+        central.append(np.nanmax(np.abs(err[inside])))
+        whole.append(np.nanmax(np.abs(err)))
+    return SolarDistance(tuple(labels), tuple(aus), central_deg, np.asarray(central),
+                         np.asarray(whole))
+
+
+# ------------------------------------------------------------------------------ spectrum
+
+@dataclass(frozen=True)
+class BandEffect:
+    """A band render against the monochrome one (pixels).
+
+    Attributes
+    ----------
+    angle_deg, centroid_shift_px : band minus monochrome centroid (10 % threshold) at the
+        fixed angles
+    thresholds, mono_pp_px, band_pp_px : the S-curve's peak to peak in both renders
+    """
+
+    angle_deg: np.ndarray
+    centroid_shift_px: np.ndarray
+    thresholds: tuple[float, ...]
+    mono_pp_px: np.ndarray
+    band_pp_px: np.ndarray
+
+
+def band_effect(mono: np.ndarray, band: np.ndarray, angle_deg: np.ndarray,
+                mono_method: MethodError, band_method: MethodError,
+                threshold_fraction: float = 0.1) -> BandEffect:
+    """How far band rendering moves the centroid and the S-curve (same angles, same sweep)."""
+    c = [threshold_centroid(x, threshold_fraction=threshold_fraction).position_px
+         for x in (mono, band)]
+    return BandEffect(np.asarray(angle_deg), c[1] - c[0], mono_method.thresholds,
+                      mono_method.peak_to_peak_px, band_method.peak_to_peak_px)
