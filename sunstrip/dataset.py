@@ -45,6 +45,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "read_strips_exr",
+    "start_writeback",
 ]
 
 EXR_MAGIC = bytes.fromhex("762f3101")
@@ -93,6 +94,30 @@ def _remove_quietly(path: str) -> None:
     """Remove ``path`` if it exists; never raise."""
     with contextlib.suppress(OSError):
         os.remove(path)
+
+
+def _load_sync_file_range():
+    """libc's ``sync_file_range`` (Linux) or None."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        func = libc.sync_file_range
+    except (OSError, AttributeError):
+        return None
+    func.argtypes = (ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint)
+    func.restype = ctypes.c_int
+    return func
+
+
+_SYNC_FILE_RANGE = _load_sync_file_range()
+_SYNC_FILE_RANGE_WRITE = 2
+
+
+def start_writeback(fd: int, offset: int, nbytes: int) -> None:
+    """Ask the kernel to start writing a file range to disk now (no wait; best effort)."""
+    if _SYNC_FILE_RANGE is not None:
+        _SYNC_FILE_RANGE(fd, offset, nbytes, _SYNC_FILE_RANGE_WRITE)
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sunstrip.dataset import DatasetError, _remove_quietly, _temp_path
+from sunstrip.dataset import DatasetError, _remove_quietly, _temp_path, start_writeback
 from sunstrip.exr_format import (
     STANDARD,
     ZIP_COMPRESSION,
@@ -321,7 +321,7 @@ class RowTarget:
                 done = os.pwrite(fd, view, pos)
                 view, pos = view[done:], pos + done
             if self.writeback:
-                _start_writeback(fd, start, pos - start)
+                start_writeback(fd, start, pos - start)
         finally:
             if own:
                 os.close(fd)
@@ -364,30 +364,6 @@ class SparseTarget:
         """The deflated chunk of ``lines`` all-zero lines."""
         size = lines * self.width * sum(dt.itemsize for dt in self.dtypes.values())
         return zip_encode(bytes(size))
-
-
-def _load_sync_file_range():
-    """libc's ``sync_file_range`` (Linux) or None."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        func = libc.sync_file_range
-    except (OSError, AttributeError):
-        return None
-    func.argtypes = (ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint)
-    func.restype = ctypes.c_int
-    return func
-
-
-_SYNC_FILE_RANGE = _load_sync_file_range()
-_SYNC_FILE_RANGE_WRITE = 2
-
-
-def _start_writeback(fd: int, offset: int, nbytes: int) -> None:
-    """Ask the kernel to start writing a file range to disk now (no wait; best effort)."""
-    if _SYNC_FILE_RANGE is not None:
-        _SYNC_FILE_RANGE(fd, offset, nbytes, _SYNC_FILE_RANGE_WRITE)
 
 
 def write_exr(path, channels: Mapping[str, np.ndarray], attributes: Mapping[str, str]) -> None:
