@@ -24,7 +24,7 @@ untimed run per dataset comes first: on this virtual machine the first gigabyte 
 tree writes costs ~10x the next (the host backs the guest's fresh pages); the page-cache
 row shows that spread too.
 
-Usage: python benchmarks/expose.py [--quick] [--repeats R]
+Usage: python benchmarks/expose.py [--quick] [--repeats R] [--large]
 """
 
 from __future__ import annotations
@@ -192,10 +192,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--large", action="store_true",
+                   help="add 1e6 frames x 10 (6.2 GB written per run: past the page cache's "
+                        "dirty limit, so the disk sets the pace)")
     args = p.parse_args(argv)
     scene = replace(load_scene(), {"render.spp": 16})
     strips = StripTracer(scene).render(np.deg2rad(np.linspace(-1.2, 1.2, 97)), np.arange(97))
     sizes = [(20_000, 5), (200_000, 10)] if not args.quick else [(4_000, 2), (8_000, 2)]
+    if args.large:
+        sizes.append((1_000_000, 10))
     rows = []
     tmp = Path(tempfile.mkdtemp(prefix="sunstrip-bench-", dir=Path.cwd()))
     try:
