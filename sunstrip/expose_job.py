@@ -18,7 +18,6 @@ strip, against 600 for the DN: 612 bytes a strip in all, half of one UINT file o
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import time
 import tomllib
 from collections.abc import Callable
@@ -38,7 +37,7 @@ from scenes.load import (
 from scenes.schema import Scene
 from sunstrip.dataset import DatasetError, atomic_write_json
 from sunstrip.exr_read import ExrRows
-from sunstrip.exr_write import ExrRowWriter, RowTarget, SparseTarget
+from sunstrip.exr_write import BackgroundRows, ExrRowWriter, RowTarget, SparseTarget
 from sunstrip.render_job import FRAMES, MANIFEST, load_dataset
 
 EXPOSED = "exposed.exr"
@@ -109,10 +108,13 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
             finally:
                 _stop_worker()
         else:
-            with mp.get_context("fork").Pool(n_workers, _start_worker, init) as pool:
+            ctx = mp.get_context("fork")
+            barrier = ctx.Barrier(n_workers, timeout=600)
+            with ctx.Pool(n_workers, _start_worker, (*init, barrier)) as pool:
                 # in block order: the flags part is appended as it comes
                 for result in pool.imap(_expose_block_task, blocks):
                     _add_flags(writer, progress, *result)
+                pool.map(_flush_task, range(n_workers), chunksize=1)  # every row written
         writer.close()
     except BaseException:
         writer.abort()
@@ -148,28 +150,38 @@ _WORKER: dict = {}
 
 
 def _start_worker(frames_path: str, target: RowTarget, sparse: SparseTarget, convs: list,
-                  noise_seed: int, k: int) -> None:
-    """Open the frames map and the target once per process, not once per block."""
-    _WORKER.update(source=ExrRows(frames_path), target=target, sparse=sparse,
-                   fd=target.open(), convs=convs, noise_seed=noise_seed, k=k, buffer=None,
-                   flags=None)
+                  noise_seed: int, k: int, barrier=None) -> None:
+    """Open the frames map and the target once per process, not once per block; a thread
+    writes the rows while the next block is computed."""
+    _WORKER.update(source=ExrRows(frames_path), rows=BackgroundRows(target, FRAME_BLOCK * k),
+                   sparse=sparse, convs=convs, noise_seed=noise_seed, k=k, flags=None,
+                   barrier=barrier)
 
 
 def _stop_worker() -> None:
-    if "fd" in _WORKER:
-        os.close(_WORKER["fd"])
+    if "rows" in _WORKER:
+        _WORKER["rows"].close()
     _WORKER.clear()
 
 
+def _flush_task(_) -> None:
+    """Wait for this worker's writes; the barrier holds it until every worker has taken
+    one flush task (so that each takes exactly one)."""
+    try:
+        _WORKER["rows"].flush()
+    finally:
+        _WORKER["barrier"].wait()
+
+
 def _expose_block_task(block: int) -> tuple[int, int, list[bytes | None]]:
-    """Expose frame block ``block`` into its dense rows of the target; return the first
-    row, the frames done and the block's encoded flag chunks."""
+    """Expose frame block ``block`` into its dense rows of the target (queued for
+    writing); return the first row, the frames done and the block's encoded flag chunks."""
     w = _WORKER
-    source, target, k = w["source"], w["target"], w["k"]
+    source, k = w["source"], w["k"]
     lo = block * FRAME_BLOCK
     hi = min((block + 1) * FRAME_BLOCK, source.height)
     n = hi - lo
-    rows = w["buffer"] = target.empty_rows(lo * k, n * k, w["buffer"])
+    rows = w["rows"].rows(lo * k, n * k)
     if w["flags"] is None:
         w["flags"] = {name: np.empty((FRAME_BLOCK * k, source.width), dt)
                       for name, dt in w["sparse"].dtypes.items()}
@@ -181,7 +193,7 @@ def _expose_block_task(block: int) -> tuple[int, int, list[bytes | None]]:
                      realizations=k, channel=channel,
                      out=(rows["dn" + suffix].reshape(n, k, n_pix),
                           flags["flags" + suffix].reshape(n, k, n_pix)))
-    target.write(rows, w["fd"])
+    w["rows"].submit(rows)
     return lo * k, n, w["sparse"].encode(lo * k, flags)
 
 

@@ -207,3 +207,102 @@ def test_read_part_reads_any_row_range(tmp_path: Path) -> None:
             assert np.array_equal(got[name], array[first:last]), (first, last)
     with pytest.raises(ValueError, match="outside"):
         rows.read_part("flags", (5, HEIGHT + 1))
+
+
+def _rows_file(path: Path, dense, blocks, monkeypatch=None, files=None) -> bytes:
+    """Write ``dense["dn"]`` in ``blocks`` through RowTarget.write; the file's bytes."""
+    writer = ExrRowWriter(path, WIDTH, HEIGHT, {"dn": np.uint32}, {})
+    target = writer.allocate()
+    handles = target.open() if files is None else files(target)
+    for lo, hi in blocks:
+        rows = target.empty_rows(lo, hi - lo, target.scratch(HEIGHT))
+        rows["dn"] = dense["dn"][lo:hi]
+        target.write(rows, handles)
+    handles.close()
+    writer.close()
+    return path.read_bytes()
+
+
+BLOCKS = ((0, 7), (7, 40), (40, 41), (41, HEIGHT))  # ends inside and across 4 KiB pages
+
+
+def test_direct_and_plain_writes_give_the_same_file(tmp_path: Path) -> None:
+    from sunstrip.exr_write import RowFiles
+
+    dense, _ = _data()
+    direct = _rows_file(tmp_path / "a.exr", dense, BLOCKS)
+    plain = _rows_file(tmp_path / "b.exr", dense, BLOCKS,
+                       files=lambda t: RowFiles(t.open().fd, None))
+    assert direct == plain
+    assert np.array_equal(ExrRows(tmp_path / "a.exr")["dn"], dense["dn"])
+
+
+def test_a_file_system_refusing_direct_writes_falls_back(tmp_path: Path, monkeypatch) -> None:
+    import errno
+
+    import sunstrip.exr_write as exr_write
+
+    dense, _ = _data()
+    probe = ExrRowWriter(tmp_path / "p.exr", WIDTH, HEIGHT, {"dn": np.uint32}, {})
+    files = probe.allocate().open()
+    has_direct = files.direct_fd is not None
+    files.close()
+    probe.abort()
+    if not has_direct:
+        pytest.skip("this file system refuses O_DIRECT already at open()")
+    want = _rows_file(tmp_path / "a.exr", dense, BLOCKS)
+    real = exr_write._pwrite_all
+    calls = {"direct": 0}
+
+    def refuse_direct(fd, data, pos):
+        if fd == handles.direct_fd:
+            calls["direct"] += 1
+            raise OSError(errno.EINVAL, "Invalid argument")
+        real(fd, data, pos)
+
+    def opened(target):
+        nonlocal handles
+        handles = target.open()
+        return handles
+
+    handles = None
+    monkeypatch.setattr(exr_write, "_pwrite_all", refuse_direct)
+    assert _rows_file(tmp_path / "b.exr", dense, BLOCKS, files=opened) == want
+    assert calls["direct"] == 1  # tried once, then plain writes only
+
+
+def test_background_rows_write_every_block_and_report_the_first_error(tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    from sunstrip.exr_write import BackgroundRows, RowTarget
+
+    dense, _ = _data()
+    path = tmp_path / "x.exr"
+    writer = ExrRowWriter(path, WIDTH, HEIGHT, {"dn": np.uint32}, {})
+    background = BackgroundRows(writer.allocate(), 10, depth=2)
+    for lo in range(0, HEIGHT, 10):  # more blocks than buffers: they take turns
+        rows = background.rows(lo, min(10, HEIGHT - lo))
+        rows["dn"] = dense["dn"][lo:lo + len(rows)]
+        background.submit(rows)
+    background.close()
+    writer.close()
+    assert np.array_equal(ExrRows(path)["dn"], dense["dn"])
+
+    writer = ExrRowWriter(tmp_path / "y.exr", WIDTH, HEIGHT, {"dn": np.uint32}, {})
+    background = BackgroundRows(writer.allocate(), 10, depth=2)
+    real = RowTarget.write
+
+    def fails_on_row_10(self, rows, files=None):
+        if rows["y"][0] == 10:
+            raise OSError(28, "No space left on device")
+        real(self, rows, files)
+
+    monkeypatch.setattr(RowTarget, "write", fails_on_row_10)
+    for lo in (0, 10):
+        background.submit(background.rows(lo, 10))
+    with pytest.raises(OSError, match="No space"):
+        background.flush()
+    with pytest.raises(OSError, match="No space"):
+        background.submit(background.rows(20, 10))
+    with pytest.raises(OSError):
+        background.close()
+    writer.abort()
