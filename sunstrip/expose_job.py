@@ -37,8 +37,9 @@ from scenes.load import (
 from scenes.schema import Scene
 from sunstrip.dataset import DatasetError, atomic_write_json
 from sunstrip.exr_read import ExrRows
-from sunstrip.exr_write import BackgroundRows, ExrRowWriter, RowTarget, SparseTarget
+from sunstrip.exr_write import ExrRowWriter, SparseTarget
 from sunstrip.render_job import FRAMES, MANIFEST, load_dataset
+from sunstrip.row_io import BackgroundRows, RowTarget
 
 EXPOSED = "exposed.exr"
 #: Channel-name suffixes: the x channel's names have none, the y channel's "_y".

@@ -227,7 +227,7 @@ BLOCKS = ((0, 7), (7, 40), (40, 41), (41, HEIGHT))  # ends inside and across 4 K
 
 
 def test_direct_and_plain_writes_give_the_same_file(tmp_path: Path) -> None:
-    from sunstrip.exr_write import RowFiles
+    from sunstrip.row_io import RowFiles
 
     dense, _ = _data()
     direct = _rows_file(tmp_path / "a.exr", dense, BLOCKS)
@@ -240,7 +240,7 @@ def test_direct_and_plain_writes_give_the_same_file(tmp_path: Path) -> None:
 def test_a_file_system_refusing_direct_writes_falls_back(tmp_path: Path, monkeypatch) -> None:
     import errno
 
-    import sunstrip.exr_write as exr_write
+    import sunstrip.row_io as row_io
 
     dense, _ = _data()
     probe = ExrRowWriter(tmp_path / "p.exr", WIDTH, HEIGHT, {"dn": np.uint32}, {})
@@ -251,7 +251,7 @@ def test_a_file_system_refusing_direct_writes_falls_back(tmp_path: Path, monkeyp
     if not has_direct:
         pytest.skip("this file system refuses O_DIRECT already at open()")
     want = _rows_file(tmp_path / "a.exr", dense, BLOCKS)
-    real = exr_write._pwrite_all
+    real = row_io._pwrite_all
     calls = {"direct": 0}
 
     def refuse_direct(fd, data, pos):
@@ -266,14 +266,14 @@ def test_a_file_system_refusing_direct_writes_falls_back(tmp_path: Path, monkeyp
         return handles
 
     handles = None
-    monkeypatch.setattr(exr_write, "_pwrite_all", refuse_direct)
+    monkeypatch.setattr(row_io, "_pwrite_all", refuse_direct)
     assert _rows_file(tmp_path / "b.exr", dense, BLOCKS, files=opened) == want
     assert calls["direct"] == 1  # tried once, then plain writes only
 
 
 def test_background_rows_write_every_block_and_report_the_first_error(tmp_path: Path,
                                                                       monkeypatch) -> None:
-    from sunstrip.exr_write import BackgroundRows, RowTarget
+    from sunstrip.row_io import BackgroundRows, RowTarget
 
     dense, _ = _data()
     path = tmp_path / "x.exr"
