@@ -108,7 +108,7 @@ class RowTarget:
                 try:
                     _pwrite_all(files.direct_fd, data[lo - start:hi - start], lo)
                 except OSError as exc:
-                    if exc.errno != errno.EINVAL:
+                    if exc.errno not in (errno.EINVAL, errno.EOPNOTSUPP):
                         raise
                     files.direct_fd = None  # not after all: plain writes from now on
                     lo = hi = start
