@@ -59,9 +59,9 @@ class ExrRowWriter:
         order with :meth:`append_sparse` after :meth:`allocate`.
     part_names : (str, str)
     durable : bool
-        fsync the file before the rename (and start each block's write-back as soon as
-        it is written, so that little is left to wait for): a power cut after the rename
-        cannot lose it. False keeps only the atomicity (the rename), at page-cache speed.
+        fsync the file before the rename: a power cut after the rename cannot lose it.
+        False keeps only the atomicity (the rename). (Rows written through
+        :class:`~sunstrip.row_io.RowTarget` go by O_DIRECT anyway, mostly.)
 
     Use as a context manager; an exception inside removes the temp file and leaves any
     existing target untouched.
@@ -152,9 +152,10 @@ class ExrRowWriter:
     def allocate(self) -> RowTarget:
         """Size the file for all dense rows and hand them out for random access.
 
-        The returned (picklable) :class:`RowTarget` writes whole rows, their chunk
-        header included, at their place, from this or from worker processes;
-        :meth:`close` then finishes the file (it trusts that every row was written).
+        The returned (picklable) :class:`~sunstrip.row_io.RowTarget` writes whole rows,
+        their chunk header included, at their place, from this or from worker processes
+        (O_DIRECT for whole pages); :meth:`close` then finishes the file (it trusts that
+        every row was written).
         """
         if self._closed or self.rows_written:
             raise ValueError(f"{self.path}: allocate() must come before any rows")
