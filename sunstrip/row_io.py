@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import errno
 import os
+import queue
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,7 +112,8 @@ class RowTarget:
                 except OSError as exc:
                     if exc.errno not in (errno.EINVAL, errno.EOPNOTSUPP):
                         raise
-                    files.direct_fd = None  # not after all: plain writes from now on
+                    os.close(files.direct_fd)  # not after all: plain writes from now on
+                    files.direct_fd = None
                     lo = hi = start
             else:
                 lo = hi = start
@@ -134,9 +137,6 @@ class BackgroundRows:
     """
 
     def __init__(self, target: RowTarget, max_rows: int, depth: int = 3):
-        import queue
-        import threading
-
         self.target, self._files = target, target.open()
         self._todo: queue.Queue = queue.Queue()
         self._free: queue.Queue = queue.Queue()
