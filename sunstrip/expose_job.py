@@ -205,6 +205,14 @@ def _add_flags(writer: ExrRowWriter, progress, first_row: int, n: int,
         progress(n)
 
 
+def frame_pieces(n_frames: int, k: int):
+    """(f0, f1) ranges of frames holding at most :data:`CHUNK_STRIPS` strips of K
+    realizations each (at least one frame), for the readers of an exposure."""
+    step = max(1, CHUNK_STRIPS // k)
+    for f0 in range(0, n_frames, step):
+        yield f0, min(f0 + step, n_frames)
+
+
 def open_exposed(out: Path, channel: str = "x"):
     """Manifest, DN frames (n_frames, K, n_pixels) as a read-only uint32 memory map, and a
     reader of the flags: ``flags(f0, f1)`` gives frames f0 .. f1 - 1, (f1 - f0, K,

@@ -16,7 +16,7 @@ from detector.model import conversion
 from detector.ptc import flat_field_pairs, photon_transfer
 from scenes.load import replace, scene_from_resolved
 from sunstrip.dataset import DatasetError, atomic_write_json
-from sunstrip.expose_job import CHUNK_STRIPS, open_exposed
+from sunstrip.expose_job import frame_pieces, open_exposed
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, IRRADIANCE_UNITS, load_dataset
 from validation.plots import (
@@ -100,11 +100,10 @@ def _exposure_rows(run_dir: Path, channel: str, angles, shown, det: dict, named:
     _, dn, read_flags = open_exposed(run_dir, channel)
     n, k = dn.shape[:2]
     first = np.asarray(dn[:, 0])
-    step = max(1, CHUNK_STRIPS // k)
     flags0, flagged = np.empty(first.shape, np.uint8), 0
-    for f0 in range(0, n, step):  # in pieces: bounded memory
-        piece = read_flags(f0, min(f0 + step, n))
-        flags0[f0:f0 + len(piece)] = piece[:, 0]
+    for f0, f1 in frame_pieces(n, k):  # in pieces: bounded memory
+        piece = read_flags(f0, f1)
+        flags0[f0:f1] = piece[:, 0]
         flagged += int(np.count_nonzero(piece))
     suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
     save_figure(exposed_figure(first[shown], flags0[shown], angles[shown],

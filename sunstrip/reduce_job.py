@@ -18,7 +18,7 @@ from centroid.calibration import ARCMIN, Calibration, fit_calibration
 from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
 from sunstrip.dataset import DatasetError, atomic_text_writer
-from sunstrip.expose_job import CHUNK_STRIPS, EXPOSED, channel_suffix, open_exposed
+from sunstrip.expose_job import EXPOSED, channel_suffix, frame_pieces, open_exposed
 from sunstrip.exr_read import read_channel
 from sunstrip.render_job import FRAMES, load_dataset
 
@@ -57,9 +57,7 @@ def measure(out: Path, spec: EstimatorSpec, channel: str = "x"):
         dn, flags, source = np.asarray(frames)[:, None, :], None, "irradiance"
     n, k = dn.shape[:2]
     pos, flag = np.empty((n, k)), np.empty((n, k), np.int64)
-    step = max(1, CHUNK_STRIPS // k)  # frames at a time: memory bounded by the chunk
-    for f0 in range(0, n, step):
-        f1 = min(f0 + step, n)
+    for f0, f1 in frame_pieces(n, k):  # memory bounded by the piece
         est = estimate(spec, np.asarray(dn[f0:f1], np.float32),
                        saturated=None if flags is None else flags(f0, f1), reference=reference)
         pos[f0:f1], flag[f0:f1] = est.position_px, est.flag
@@ -142,9 +140,7 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
         f.write(",".join(COLUMNS if channel == "x" else
                          ("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
                 + "\n")
-        step = max(1, CHUNK_STRIPS // k)
-        for f0 in range(0, n, step):
-            f1 = min(f0 + step, n)
+        for f0, f1 in frame_pieces(n, k):
             f.writelines(_csv_lines(f0, f1, k, deg, truth / ARCSEC, angle / ARCSEC, err, pos,
                                     flag))
     ok = (flag == 0) & np.isfinite(err)

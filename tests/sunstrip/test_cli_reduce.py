@@ -73,7 +73,7 @@ def test_exposed_data_and_other_estimators(run, tmp_path):
 
 
 def test_reduce_in_small_pieces_writes_the_same_file(run, tmp_path, monkeypatch):
-    import sunstrip.reduce_job as job
+    import sunstrip.expose_job as job
 
     assert runner.invoke(app, ["expose", str(run), "--realizations", "3",
                                "--detector", str(_small_well(tmp_path))]).exit_code == 0
