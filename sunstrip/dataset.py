@@ -140,27 +140,25 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         If the temp file cannot be written or renamed; the temp file is removed and the
         target is left untouched.
     """
-    tmp = _temp_path(path, ".tmp")
-    try:
-        with open(tmp, "xb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        _remove_quietly(tmp)
-        raise
+    with _atomic_file(path, "xb") as f:
+        f.write(data)
 
 
-@contextlib.contextmanager
 def atomic_text_writer(path: str | os.PathLike[str]):
     """A text file to write in pieces, renamed onto ``path`` (after an fsync) only when
     the block ends without an exception; otherwise the temp file is removed and the
     target is left untouched (as :func:`atomic_write_bytes`, for outputs too large to
     hold in memory)."""
+    return _atomic_file(path, "x", encoding="utf-8", newline="")
+
+
+@contextlib.contextmanager
+def _atomic_file(path: str | os.PathLike[str], mode: str, **kwargs):
+    """A hidden temp file beside ``path``, flushed, fsynced and renamed onto it when the
+    block ends normally; removed (the target untouched) when it raises."""
     tmp = _temp_path(path, ".tmp")
     try:
-        with open(tmp, "x", encoding="utf-8", newline="") as f:
+        with open(tmp, mode, **kwargs) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())

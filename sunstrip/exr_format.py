@@ -87,9 +87,6 @@ class Part:
     def chunk_count(self, height: int) -> int:
         return -(-height // self.lines_per_chunk)
 
-    def line_bytes(self, width: int) -> int:
-        return width * sum(dt.itemsize for dt in self.channels.values())
-
 
 def file_header(parts: Sequence[Part], width: int, height: int,
                 attributes: Mapping[str, str]) -> bytes:
