@@ -92,7 +92,6 @@ class ExrRowWriter:
             for name in part_names:
                 check_name("part", name)
             self.parts.append(self._part(sparse, ZIP_COMPRESSION, part_names[1]))
-        self.names = list(self.parts[0].channels)
         self.dtypes = self.parts[0].channels
         for key, value in attributes.items():
             check_name("attribute", key)
@@ -144,7 +143,7 @@ class ExrRowWriter:
         block = np.empty(n, self.row_dtype)
         block["y"] = np.arange(self.rows_written, self.rows_written + n)
         block["size"] = self.row_dtype.itemsize - 8
-        for name in self.names:
+        for name in self.dtypes:
             block[name] = rows[name]
         self._file.write(block.tobytes())
         self.rows_written += n
