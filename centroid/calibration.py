@@ -91,51 +91,98 @@ def _design(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
     return BSpline.design_matrix(np.clip(x, knots[0], knots[-1]), full, degree).toarray()
 
 
+def stage_knot_indices(angle_rad: np.ndarray, segment_rad: float) -> np.ndarray:
+    """Which of the increasing calibration angles carry a knot.
+
+    The angles' span is cut into the fewest equal segments no longer than ``segment_rad``
+    and each cut is moved to the nearest calibration angle (the dividing head's steps),
+    the first and last angles included.
+
+    Raises
+    ------
+    ValueError
+        The sweep's step is coarser than a segment (two cuts fall on one angle), or fewer
+        than 2 angles.
+    """
+    a = np.asarray(angle_rad, dtype=np.float64)
+    if len(a) < 2:
+        raise ValueError(f"calibration: {len(a)} calibration angle(s), need >= 2")
+    if not (np.isfinite(segment_rad) and segment_rad > 0):
+        raise ValueError(f"segment: {segment_rad / ARCMIN:g}' must be a finite length > 0")
+    n_seg = max(1, int(np.ceil((a[-1] - a[0]) / segment_rad - 1e-9)))
+    cuts = np.linspace(a[0], a[-1], n_seg + 1)
+    idx = np.searchsorted(a, cuts).clip(1, len(a) - 1)
+    idx = np.where(cuts - a[idx - 1] <= a[idx] - cuts, idx - 1, idx)
+    if np.any(np.diff(idx) <= 0):
+        step = np.max(np.diff(a)) / ARCMIN
+        raise ValueError(f"calibration: the sweep's step ({step:.3g}') is coarser than a "
+                         f"segment ({(a[-1] - a[0]) / n_seg / ARCMIN:.3g}'): every segment "
+                         "needs >= 2 calibration angles; use longer segments or a finer sweep")
+    return idx
+
+
 def fit_calibration(position_px, angle_rad, *, segment_rad: float = 5 * ARCMIN,
-                    kind: str = "piecewise_linear", knots_px=None,
+                    kind: str = "piecewise_linear", knots_px=None, weights=None,
                     meta: dict | None = None) -> Calibration:
     """Fit a position-to-angle calibration to a calibration sweep.
 
     Parameters
     ----------
     position_px, angle_rad : arrays
-        Measured positions and the stage's truth angles; NaN positions are ignored.
+        Measured positions and the stage's truth angles (angles may repeat: several
+        realizations per angle); NaN positions are ignored.
     segment_rad : float
-        Segment length (rad) of the piecewise-linear map (the paper: 5 arcmin); the knots
-        are spaced so that consecutive knots are ``segment_rad`` apart in angle, from the
-        sweep's overall scale (angle per pixel).
+        Segment length (rad) of the table, in stage angle: knots sit at calibration angles
+        (:func:`stage_knot_indices`), at the mean position measured there.
     kind : "piecewise_linear" (degree 1) or "spline" (least-squares cubic, same knots)
     knots_px : array, optional
         Explicit knots (pixels), overriding ``segment_rad``.
+    weights : array, optional
+        Weight of each point (e.g. the number of realizations a mean stands for).
+
+    Raises
+    ------
+    ValueError
+        Fewer than 4 positions, a sweep coarser than the segments, or a table that is not
+        increasing (positions that do not grow with the angle).
 
     Notes
     -----
-    Least squares over the B-spline basis of the given degree: for degree 1 the basis
-    functions are the hat functions, so the fit is the continuous piecewise-linear
-    function closest to the data; it reproduces a piecewise-linear truth with the same
-    knots exactly.
+    Weighted least squares over the B-spline basis of the given degree: for degree 1 the
+    basis functions are the hat functions, so the fit is the continuous piecewise-linear
+    function closest to the data; it reproduces a piecewise-linear truth whose breaks sit
+    at the knots exactly.
     """
-    x = np.asarray(position_px, dtype=np.float64)
-    y = np.asarray(angle_rad, dtype=np.float64)
-    ok = np.isfinite(x) & np.isfinite(y)
-    x, y = x[ok], y[ok]
+    x = np.asarray(position_px, dtype=np.float64).ravel()
+    y = np.asarray(angle_rad, dtype=np.float64).ravel()
+    w = np.ones_like(x) if weights is None else np.asarray(weights, np.float64).ravel()
+    ok = np.isfinite(x) & np.isfinite(y) & (w > 0)
+    x, y, w = x[ok], y[ok], w[ok]
     if len(x) < 4:
         raise ValueError(f"calibration needs >= 4 valid positions, got {len(x)}")
     degree = {"piecewise_linear": 1, "spline": 3}.get(kind)
     if degree is None:
         raise ValueError(f"kind {kind!r}: piecewise_linear or spline")
     if knots_px is None:
-        scale = abs(np.polyfit(x, y, 1)[0])                 # rad per pixel
-        step = segment_rad / scale
-        n_seg = max(1, int(np.ceil((x.max() - x.min()) / step - 1e-9)))
-        knots = np.linspace(x.min(), x.min() + n_seg * step, n_seg + 1)
+        angles, inverse = np.unique(y, return_inverse=True)
+        mean = np.bincount(inverse, w * x) / np.bincount(inverse, w)
+        knots = mean[stage_knot_indices(angles, segment_rad)]
+        if np.any(np.diff(knots) <= 0):
+            raise ValueError("calibration: the mean position does not grow with the stage "
+                             "angle between two knots (segments too short for the noise, or "
+                             "no image there)")
     else:
         knots = np.asarray(knots_px, dtype=np.float64)
+    sw = np.sqrt(w)
     a = _design(x, knots, degree)
-    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    coef, *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
+    if degree == 1 and np.any(np.diff(coef) <= 0):
+        raise ValueError("calibration: the fitted table is not increasing; the sweep is "
+                         "too coarse or too noisy for these segments")
     resid = y - a @ coef
     info = {"n_points": len(x), "segment_arcmin": segment_rad / ARCMIN,
-            "rms_residual_arcsec": float(np.sqrt(np.mean(resid**2)) / ARCMIN * 60),
+            "rms_residual_arcsec": float(np.sqrt(np.average(resid**2, weights=w)) / ARCMIN
+                                         * 60),
             "max_residual_arcsec": float(np.abs(resid).max() / ARCMIN * 60)} | (meta or {})
     # degree 1: the hat-function coefficients are the angles at the knots
     return Calibration(kind, knots, coef, degree, info)

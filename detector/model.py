@@ -19,7 +19,10 @@ bias + FW / g in DN.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
+from statistics import NormalDist
 
 import numpy as np
 
@@ -32,6 +35,100 @@ LIGHT_M_S = 299792458.0
 FULL_WELL = 1
 ADC_HIGH = 2
 ADC_LOW = 4
+
+#: How many rms a quoted fluctuation delta is, by ``paper_delta_reading``: 1 sigma; the
+#: maximum fluctuation, 3 sigma (the paper compares its Delta with a measured 3 sigma);
+#: a datasheet's peak to peak, which period datasheets put "four to six" times the rms.
+DELTA_READINGS = {"sigma": 1.0, "three_sigma": 3.0, "peak_to_peak": 5.0}
+#: The ADC's quantisation variance, DN^2 (a uniform error over one DN).
+QUANTISATION_VAR_DN2 = 1.0 / 12.0
+
+
+def delta_sigma(detector: Detector) -> float:
+    """The relative rms fluctuation that ``paper_delta`` means under its reading."""
+    return detector.paper_delta / DELTA_READINGS[detector.paper_delta_reading]
+
+
+@lru_cache(maxsize=64)
+def _median_extreme(n_pixels: int, statistic: str) -> float:
+    """Median over sensors of max |z_i| or of max z_i - min z_i, z_i ~ N(0, 1) iid, i < n.
+
+    Notes
+    -----
+    P(max |z| <= m) = (2 Phi(m) - 1)^n, so the median is Phi^-1((1 + 2^(-1/n)) / 2).
+    The range R has P(R <= r) = n int phi(x) (Phi(x + r) - Phi(x))^(n - 1) dx, solved for
+    1/2 by bisection (the integral on a 0.005 grid over +-9).
+    """
+    unit = NormalDist()
+    if statistic == "max_deviation":
+        return unit.inv_cdf((1.0 + 0.5 ** (1.0 / n_pixels)) / 2.0)
+    x = np.arange(-9.0, 9.0, 0.005)
+    cdf = np.frompyfunc(unit.cdf, 1, 1)
+    phi_x = np.exp(-0.5 * x * x) / math.sqrt(2 * math.pi)
+    big_phi_x = cdf(x).astype(np.float64)
+    lo, hi = 0.0, 18.0
+    for _ in range(50):
+        r = 0.5 * (lo + hi)
+        inner = np.clip(cdf(x + r).astype(np.float64) - big_phi_x, 0.0, 1.0)
+        p = n_pixels * np.sum(phi_x * inner ** (n_pixels - 1)) * 0.005
+        lo, hi = (r, hi) if p < 0.5 else (lo, r)
+    return 0.5 * (lo + hi)
+
+
+def prnu_sigma(detector: Detector, n_pixels: int) -> float:
+    """The relative rms of the PRNU map that the quoted ``prnu_fraction`` means.
+
+    Notes
+    -----
+    Datasheets quote PRNU as max |x - mean| / mean or as peak to peak over the array; a
+    "typical" figure is read as the median sensor's: sigma = figure / m_n, with m_n the
+    median of max |z| (2.83 for 150 pixels) or of the range (5.25 for 150 pixels) of n
+    standard normal deviates (:func:`_median_extreme`).
+    """
+    if detector.prnu_reading == "sigma" or detector.prnu_fraction == 0:
+        return detector.prnu_fraction
+    return detector.prnu_fraction / _median_extreme(n_pixels, detector.prnu_reading)
+
+
+def noise_floor_e(detector: Detector) -> float:
+    """Signal-independent noise, e- rms: read noise and the ADC's quantisation."""
+    return math.sqrt(detector.read_noise_e**2
+                     + QUANTISATION_VAR_DN2 * detector.gain_e_per_dn**2)
+
+
+def peak_snr(detector: Detector, peak_signal_e: float) -> float:
+    """Signal to noise ratio of a pixel holding ``peak_signal_e`` photo-electrons.
+
+    Notes
+    -----
+    SNR = S / sqrt(S + sigma_r^2 + g^2 / 12): shot, read and quantisation noise
+    (the white-noise ``paper`` model is 1 / :func:`delta_sigma` by definition).
+    """
+    if detector.noise_model == "paper":
+        return 1.0 / delta_sigma(detector)
+    return peak_signal_e / math.sqrt(peak_signal_e + noise_floor_e(detector) ** 2)
+
+
+def signal_for_snr_e(detector: Detector, snr: float) -> float:
+    """The peak signal (e-) at which :func:`peak_snr` equals ``snr`` (physical model).
+
+    Notes
+    -----
+    S^2 = snr^2 (S + f^2), f the noise floor: S = snr^2 / 2 + sqrt(snr^4 / 4 + snr^2 f^2).
+    """
+    f2 = noise_floor_e(detector) ** 2
+    return snr**2 / 2 + math.sqrt(snr**4 / 4 + snr**2 * f2)
+
+
+def exposure_for_snr_ms(detector: Detector, ccd: Ccd, wavelength_nm: float,
+                        peak_irradiance: float, snr: float) -> float:
+    """The exposure (ms) that puts ``snr`` in a pixel of ``peak_irradiance`` (W m^-2 nm^-1).
+
+    Everything else of the detector is kept; the dark signal is left out of the balance.
+    """
+    per_ms = electrons_per_irradiance(detector, ccd, wavelength_nm) \
+        / detector.exposure_time_ms * peak_irradiance
+    return signal_for_snr_e(detector, snr) / per_ms
 
 
 def electrons_per_irradiance(detector: Detector, ccd: Ccd, wavelength_nm: float) -> float:
@@ -71,14 +168,16 @@ def fixed_pattern(detector: Detector, n_pixels: int, channel: int = 0) -> FixedP
 
     Notes
     -----
-    PRNU_i = 1 + s_p z_i and D_i = I_d t (1 + s_d z'_i), z, z' standard normal from
-    ``SeedSequence(sensor_seed, (3,))``, clipped at 0. The PRNU draws come first, so
-    changing the dark parameters leaves the PRNU map as it was. A two-axis head's y
-    channel (``channel = 1``) is another CCD: ``SeedSequence(sensor_seed, (3, 1))``.
+    PRNU_i = 1 + s_p z_i and D_i = I_d t (1 + s_d z'_i), s_p from :func:`prnu_sigma`,
+    z, z' standard normal from ``SeedSequence(sensor_seed, (3,))``, clipped at 0. The
+    PRNU draws come first, so changing the dark parameters leaves the PRNU map as it
+    was. A two-axis head's y channel (``channel = 1``) is another CCD:
+    ``SeedSequence(sensor_seed, (3, 1))``.
     """
     key = (3, channel) if channel else (3,)
     rng = np.random.default_rng(np.random.SeedSequence(detector.sensor_seed, spawn_key=key))
-    prnu = np.clip(1.0 + detector.prnu_sigma * rng.standard_normal(n_pixels), 0.0, None)
+    sigma = prnu_sigma(detector, n_pixels)
+    prnu = np.clip(1.0 + sigma * rng.standard_normal(n_pixels), 0.0, None)
     mean_dark = detector.dark_current_e_per_s * detector.exposure_time_ms * 1e-3
     dark = mean_dark * np.clip(1.0 + detector.dark_nonuniformity_sigma
                                * rng.standard_normal(n_pixels), 0.0, None)
@@ -117,10 +216,7 @@ def conversion(detector: Detector, ccd: Ccd, wavelength_nm: float,
     pattern = pattern or fixed_pattern(detector, ccd.n_pixels, channel)
     g = detector.gain_e_per_dn
     k = electrons_per_irradiance(detector, ccd, wavelength_nm)
-    paper = None
-    if detector.noise_model == "paper":
-        paper = detector.paper_delta / (3.0 if detector.paper_delta_reading == "three_sigma"
-                                        else 1.0)
+    paper = delta_sigma(detector) if detector.noise_model == "paper" else None
     return Conversion(
         response_dn=(k * pattern.prnu / g).astype(np.float32),
         dark_dn=(pattern.dark_e / g).astype(np.float32),

@@ -257,10 +257,16 @@ class Detector(_Frozen):
 
     ``noise_model = "physical"``: shot noise (Gaussian with variance = mean, or exact
     Poisson) plus Gaussian read noise, in electrons. ``"paper"``: the paper's own
-    specification, white Gaussian noise of sigma = ``paper_delta`` x the strip's peak
-    output (``paper_delta_reading = "sigma"``) or of sigma = delta / 3, reading delta as the
-    maximum fluctuation (``"three_sigma"``). The fixed pattern (PRNU, dark signal) and the
-    full well and ADC apply in both.
+    specification, white Gaussian noise of sigma = ``paper_delta`` / d x the strip's peak
+    output, d set by ``paper_delta_reading``: 1 (``"sigma"``), 3 (``"three_sigma"``: delta
+    is the maximum fluctuation, the paper's own use) or 5 (``"peak_to_peak"``: a datasheet's
+    peak-to-peak noise, four to six times the rms). The fixed pattern (PRNU, dark signal)
+    and the full well and ADC apply in both.
+
+    ``prnu_fraction`` is a datasheet's PRNU figure, read by ``prnu_reading``: the relative
+    rms of the map (``"sigma"``), the median sensor's max |x - mean| / mean over the array
+    (``"max_deviation"``) or its peak-to-peak range (``"peak_to_peak"``);
+    :func:`detector.model.prnu_sigma` turns it into the map's rms.
     """
 
     noise_model: Literal["physical", "paper"] = "physical"
@@ -270,7 +276,8 @@ class Detector(_Frozen):
     attenuation_od: float = Field(0.0, ge=0, le=15, description="neutral-density optical "
                                   "density in front of the CCD")
     quantum_efficiency: float = Field(gt=0, le=1, description="electrons per photon")
-    prnu_sigma: float = Field(ge=0, le=0.5, description="relative rms of the PRNU map")
+    prnu_fraction: float = Field(ge=0, le=0.5, description="the datasheet's PRNU figure")
+    prnu_reading: Literal["sigma", "max_deviation", "peak_to_peak"] = "max_deviation"
     dark_current_e_per_s: float = Field(ge=0, le=1e9)
     dark_nonuniformity_sigma: float = Field(0.0, ge=0, le=1, description="relative rms DSNU")
     read_noise_e: float = Field(ge=0, le=1e6)
@@ -280,7 +287,7 @@ class Detector(_Frozen):
     adc_bits: int = Field(ge=4, le=24)
     shot_noise: Literal["gaussian", "poisson"] = "gaussian"
     paper_delta: float = Field(0.01, gt=0, lt=1, description="relative fluctuation")
-    paper_delta_reading: Literal["sigma", "three_sigma"] = "sigma"
+    paper_delta_reading: Literal["sigma", "three_sigma", "peak_to_peak"] = "three_sigma"
     sensor_seed: int = Field(0, ge=0, lt=2**63, description="seed of the fixed pattern")
 
     @model_validator(mode="after")

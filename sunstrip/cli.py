@@ -24,6 +24,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from centroid.registry import NAMES
+
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Physically based simulator of linear-CCD sun sensors.")
 console = Console(stderr=True)
@@ -189,18 +191,31 @@ def inspect(
 
 
 def _spec(estimator: str, threshold_fraction: float | None, threshold: float | None):
-    from centroid.registry import EstimatorSpec
+    from centroid.registry import DEFAULT_THRESHOLD_FRACTION, EstimatorSpec
 
+    if threshold is not None and threshold_fraction is not None:
+        raise UsageError("--threshold and --threshold-fraction: give one of them")
     try:
         return EstimatorSpec(name=estimator, threshold=threshold,
-                             threshold_fraction=0.1 if threshold_fraction is None
-                             else threshold_fraction)
+                             threshold_fraction=DEFAULT_THRESHOLD_FRACTION
+                             if threshold_fraction is None else threshold_fraction)
     except ValueError as exc:
-        raise UsageError(f"--{exc}") from None
+        raise UsageError(f"--{exc}") from exc
 
 
-ESTIMATOR_HELP = ("centroid, edge, edge_midpoint, windowed, parabola, gaussian, template, "
-                  "phase")
+def _field(field: str) -> str:
+    from centroid.reduction import FIELDS
+
+    if field not in FIELDS:
+        raise UsageError(f"--field: {field!r} is not one of {', '.join(FIELDS)}")
+    return field
+
+
+ESTIMATOR_HELP = "one of: " + ", ".join(NAMES)
+FIELD_HELP = ("whole: every strip, truncated images included (a table per regime); "
+              "untruncated: whole images only")
+THRESHOLD_HELP = ("threshold v_g as a fraction of the calibration sweep's median peak above "
+                  "bias, fixed (default 0.1)")
 
 
 @app.command()
@@ -209,12 +224,14 @@ def calibrate(
     run_dir: Annotated[Path, typer.Argument(help="a run directory (its sweep calibrates)")],
     out: Annotated[Path, typer.Option("--out", help="calibration JSON to write")],
     estimator: Annotated[str, typer.Option(help=ESTIMATOR_HELP)] = "centroid",
-    threshold_fraction: Annotated[float | None, typer.Option(
-        help="threshold as a fraction of each strip's peak (default 0.1)")] = None,
-    threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
+    threshold_fraction: Annotated[float | None, typer.Option(help=THRESHOLD_HELP)] = None,
+    threshold: Annotated[float | None, typer.Option(
+        help="fixed threshold v_g (DN above bias)")] = None,
     kind: Annotated[str, typer.Option(help="piecewise_linear or spline")] = "piecewise_linear",
-    segment_arcmin: Annotated[float, typer.Option(help="segment length (arcmin)")] = 5.0,
+    segment_arcmin: Annotated[float, typer.Option(
+        help="segment length in stage angle (arcmin); half of it where truncated")] = 5.0,
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
+    field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
     from sunstrip.dataset import atomic_write_json
@@ -222,17 +239,19 @@ def calibrate(
 
     if kind not in ("piecewise_linear", "spline"):
         raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
-    if not segment_arcmin > 0:
-        raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0")
+    if not 0 < segment_arcmin < 1e4:
+        raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0 and finite")
     spec = _spec(estimator, threshold_fraction, threshold)
     cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin,
-                        channel=channel)
+                        channel=channel, field=_field(field))
     atomic_write_json(out, cal)
-    meta = cal["meta"]
-    console.print(f"wrote {out}: {kind}, {len(cal['knots_px']) - 1} segments of "
-                  f"{segment_arcmin:g}', {meta['n_points']} angles ({meta['source']}), "
-                  f"fit residual {meta['rms_residual_arcsec']:.3f}\" rms, "
-                  f"{meta['max_residual_arcsec']:.3f}\" max")
+    regimes = cal["meta"]["regimes"]
+    parts = ", ".join(f"{name} {info['segments']} x {info['segment_arcmin']:g}' "
+                      f"({info['angles']} angles, {info['rms_residual_arcsec']:.3f}\" rms)"
+                      for name, info in regimes.items())
+    console.print(f"wrote {out}: {spec.name}, threshold "
+                  f"{cal['reduction']['estimator']['threshold']:.4g} "
+                  f"({cal['meta']['source']}); {kind} tables: {parts}", highlight=False)
 
 
 @app.command()
@@ -240,36 +259,36 @@ def calibrate(
 def reduce(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
     out: Annotated[Path, typer.Option("--out", help="CSV of angles to write")],
-    cal: Annotated[Path | None, typer.Option(help="calibration JSON (default: lens model)")]
-    = None,
+    cal: Annotated[Path | None, typer.Option(
+        help="calibration JSON (it fixes the estimator; default: the lens model)")] = None,
     estimator: Annotated[str | None, typer.Option(
-        help=f"{ESTIMATOR_HELP} (default: the calibration's, else centroid)")] = None,
-    threshold_fraction: Annotated[float | None, typer.Option(
-        help="threshold as a fraction of each strip's peak (default 0.1)")] = None,
-    threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
+        help=f"{ESTIMATOR_HELP} (without --cal; default centroid)")] = None,
+    threshold_fraction: Annotated[float | None, typer.Option(help=THRESHOLD_HELP)] = None,
+    threshold: Annotated[float | None, typer.Option(
+        help="fixed threshold v_g (DN above bias)")] = None,
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
+    field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
 ):
     """Reduce every strip of RUN_DIR to an angle: OUT.csv (truth, measured, error, flag)."""
-    from centroid.registry import EstimatorSpec
     from sunstrip.reduce_job import load_calibration, run_reduce
 
     calibration = load_calibration(cal) if cal else None
-    if calibration is not None and estimator is None and threshold_fraction is None \
-            and threshold is None:
-        spec = EstimatorSpec(**calibration.meta["estimator"])
-    else:
-        spec = _spec(estimator or "centroid", threshold_fraction, threshold)
-        if calibration is not None and calibration.meta.get("estimator") != spec.to_dict():
-            raise UsageError(f"--estimator: {spec.name} with these settings differs from the "
-                             f"calibration's {calibration.meta.get('estimator')}")
-    if calibration is not None and calibration.meta.get("channel", "x") != channel:
-        raise UsageError(f"--channel: {channel} but the calibration is of channel "
-                         f"{calibration.meta.get('channel', 'x')}")
-    stats = run_reduce(run_dir, spec, calibration, out, channel)
-    console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}), "
-                  f"{stats['valid']} valid; error {stats['rms_error_arcsec']:.3f}\" rms, "
-                  f"{stats['max_abs_error_arcsec']:.3f}\" max, 3 sigma "
-                  f"{stats['three_sigma_arcsec']:.3f}\"")
+    if calibration is not None:
+        if estimator is not None or threshold_fraction is not None or threshold is not None:
+            raise UsageError("--estimator/--threshold: the calibration fixes the reduction "
+                             f"({calibration.reduction.spec.name}); leave them out with --cal")
+        if calibration.meta.get("channel", "x") != channel:
+            raise UsageError(f"--channel: {channel} but the calibration is of channel "
+                             f"{calibration.meta.get('channel', 'x')}")
+    spec = _spec(estimator or "centroid", threshold_fraction, threshold)
+    stats = run_reduce(run_dir, spec, calibration, out, channel, field=_field(field))
+    console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}, "
+                  f"{stats['estimator']}), {stats['valid']} valid ({stats['truncated']} "
+                  f"truncated); error {stats['rms_error_arcsec']:.3f}\" rms, "
+                  f"{stats['max_abs_error_arcsec']:.3f}\" max "
+                  f"({stats['max_abs_error_untruncated_arcsec']:.3f}\" on whole images), "
+                  f"random 3 sigma {stats['three_sigma_random_arcsec']:.3f}\"",
+                  highlight=False)
 
 
 @app.command()
@@ -287,20 +306,21 @@ def reproduce(
 
     load_scene(preset)  # a bad preset fails here, before the progress bar
     with _progress() as bar:
-        task = bar.add_task("reproduce", total=13)
+        task = bar.add_task("reproduce", total=None)
 
-        def step(message: str) -> None:
-            bar.update(task, description=message)
-            bar.advance(task)
+        def progress(message: str, done: int, total: int) -> None:
+            bar.update(task, description=escape(message), completed=done, total=total)
 
-        summary = run_reproduce(preset, out, quick=quick, step=step)
-        bar.update(task, completed=13, description="reproduce: done")
-    passed = sum(row["pass"] for row in summary["table"])
-    console.print(f"wrote {out / 'report.md'}, report.html, summary.json: "
-                  f"{passed} of {len(summary['table'])} rows pass; calibrated max error "
-                  f"{summary['calibrated_max_error_arcsec']:.2f}\", 3 sigma "
+        summary = run_reproduce(preset, out, quick=quick, progress=progress)
+        bar.update(task, description="reproduce: done")
+    paper = sum(row["vs_paper"] is True for row in summary["table"])
+    compared = sum(row["vs_paper"] is not None for row in summary["table"])
+    console.print(f"wrote {out / 'report.md'}, report.html, summary.json: {paper} of "
+                  f"{compared} rows within the paper's figures; calibrated max error "
+                  f"{summary['calibrated_max_error_arcsec']:.2f}\" over the field "
+                  f"({summary['estimator']}), random 3 sigma "
                   f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision "
-                  f"{summary['subdivision']:.1f}")
+                  f"{summary['subdivision']:.1f}", highlight=False)
 
 
 @app.command()

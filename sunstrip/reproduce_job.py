@@ -1,8 +1,9 @@
 """``sunstrip reproduce``: the paper's experiment and the validation cases on a preset.
 
-Renders (cached by config hash under ``OUT/cache/``, so a second run only reads them),
-exposes in memory, runs the cases of :mod:`validation.cases` and the experiment of
-:mod:`validation.experiment`, and writes ``report.md``, ``report.html``, the figures and
+Renders the plan of :mod:`sunstrip.reproduce_plan` (through its cache), exposes in memory,
+runs the cases of :mod:`validation.cases`, the experiment of :mod:`validation.experiment`
+(the reduction ``calibrate`` and ``reduce`` use), the readings and the sensor Monte Carlo
+of :mod:`validation.sensors`, and writes ``report.md``, ``report.html``, the figures and
 ``summary.json`` through :mod:`validation.summary`.
 """
 
@@ -10,254 +11,179 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from centroid.estimators import threshold_centroid
+from centroid.registry import EstimatorSpec
 from detector.model import conversion
 from detector.noise import expose_frames
 from render.sun import disc_model
-from render.tracer import StripTracer
-from scenes.load import config_hash, load_scene, replace
-from scenes.schema import Scene
+from scenes.load import load_scene, replace
 from sunstrip.dataset import atomic_write_bytes, atomic_write_json
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import existing_hash, load_dataset, run_render
-from validation import cases, effects, experiment, summary, tolerances
+from sunstrip.reproduce_plan import (
+    DERIVATIVE_STEP_PX,
+    FULL,
+    QUICK,
+    SOLAR_DATES,
+    STRAY_CASES,
+    SUNSPOT_FRACTIONS,
+    execute,
+    render_requests,
+    stray_labels,
+)
+from validation import cases, effects, experiment, sensors, summary, tolerances
+from validation.experiment import build_reduction, peaks_above, reference_from_frames
 from validation.two_axis import coupling_study
 
-
-@dataclass(frozen=True)
-class Plan:
-    """Sizes of a reproduce run (``FULL`` or ``QUICK``)."""
-
-    sweep_spp: int
-    fixed_spp: int
-    s_curve_spp: int
-    realizations: int
-    sweep_realizations: int
-    fine_realizations: int
-    coupling_grid: int
-
-
-FULL = Plan(sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizations=1000,
-            sweep_realizations=4, fine_realizations=50, coupling_grid=31)
-QUICK = Plan(sweep_spp=64, fixed_spp=1024, s_curve_spp=1024, realizations=500,
-             sweep_realizations=2, fine_realizations=20, coupling_grid=21)
-
-#: Stage angles (deg) of the random-error case.
-FIXED_ANGLES_DEG = (-0.8, -0.4, 0.0, 0.4, 0.8)
-#: Image shift (pixels) of the finite difference that gives d(profile)/d(position).
-DERIVATIVE_STEP_PX = 0.05
-#: Where the S-curve (one pixel in 1/100 px steps) and the 60" window of Fig. 5 start.
-S_CURVE_START_DEG = 0.3
-FINE_START_DEG = 0.2
-#: The experiment again with other detectors, to show what limits the preset's accuracy.
-EXPERIMENT_VARIANTS = (
-    ("paper noise, delta = 1/100 as 3 sigma, PRNU 10 %",
-     {"detector.noise_model": "paper", "detector.paper_delta_reading": "three_sigma"}),
-    ("paper noise, delta = 1/100 as 3 sigma, PRNU 1 %",
-     {"detector.noise_model": "paper", "detector.paper_delta_reading": "three_sigma",
-      "detector.prnu_sigma": 0.01}),
-    ("preset noise, PRNU 0", {"detector.prnu_sigma": 0.0}),
-    ("no temporal noise, PRNU 0 (S-curve and render noise only)",
-     {"detector.noise_model": "paper", "detector.paper_delta": 1e-9,
-      "detector.prnu_sigma": 0.0}),
-)
-#: Sunspot areas (fractions of the disc), drawn analytically and rendered.
-SUNSPOT_FRACTIONS = (0.001, 0.003, 0.01)
-#: Stray light rendered: (label, the scene it is compared with, what it adds).
-STRAY_CASES = (
-    ("lens ghost (two reflections inside the lens)", {}, {"stray.lens_ghosts": True}),
-    ("CCD-lens ghost (CCD, then the lens's flat face)", {}, {"stray.ccd_lens_ghost": True}),
-    ("window ghosts (0.7 mm cover plate)", {"stray.ccd_window": True},
-     {"stray.window_ghosts": True}),
-    ("housing walls (albedo 0.05; CCD 2 % diffuse)", {},
-     {"stray.housing": True, "stray.ccd_scatter": 0.02}),
-    ("Earth (albedo 0.3), its limb 0.5 deg into the field", {},
-     {"stray.earth_albedo": 0.3, "stray.earth_angle_deg": 64.3 - 0.5}),
-)
-#: Dates of the solar-distance case (near perihelion and aphelion).
-SOLAR_DATES = (("perihelion", "2026-01-03"), ("aphelion", "2026-07-04"))
+#: The estimators of the report: the paper's, the preset's reduction, the near-bound one.
+PAPER_SPEC = EstimatorSpec(name="centroid")
+PRESET_SPEC = EstimatorSpec(name="truncation_aware")
+BEST_SPEC = EstimatorSpec(name="template")
+EFFICIENCY_SPECS = (PAPER_SPEC, EstimatorSpec(name="windowed"), BEST_SPEC)
 #: The paper-noise levels of the sigma-against-delta figure.
 DELTAS = (1 / 2500, 1 / 1000, 1 / 300, 1 / 100, 1 / 50)
-
-
-def _sweep(scene: Scene, start_deg: float, stop_deg: float, count: int, spp: int,
-           seed: int) -> Scene:
-    return replace(scene, {"sweep.start_deg": start_deg, "sweep.stop_deg": stop_deg,
-                           "sweep.count": count, "render.spp": spp, "render.seed": seed},
-                   source="reproduce")
-
-
-def cached_run(scene: Scene, cache: Path, label: str) -> Path:
-    """The run directory of ``scene`` under ``cache``, rendered once per config hash."""
-    out = cache / f"{label}-{config_hash(scene)[:12]}"
-    if existing_hash(out) != config_hash(scene):
-        run_render(scene, out, force=True)
-    return out
-
-
-def cached_render(scene: Scene, cache: Path, label: str) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (n, n_pixels) and truth angles (rad) of ``scene``, rendered once per hash."""
-    manifest, frames = load_dataset(cached_run(scene, cache, label))
-    return np.asarray(frames), np.deg2rad(np.asarray(manifest["stage_angle_deg"]))
+#: The analysis after the renders, one progress step each.
+ANALYSIS = ("expose", "random error (eq. 4, A6, Cramer-Rao)", "estimators against the bound",
+            "method, fixed, invariance, asymmetry, stray light", "solar distance",
+            "the paper's experiment", "readings of the paper's figures",
+            "sensor Monte Carlo", "report")
 
 
 def run_reproduce(preset: str, out: Path, *, quick: bool = False,
-                  step: Callable[[str], None] | None = None) -> dict:
-    """Run everything; return the summary (also written to ``out/summary.json``)."""
+                  progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """Run everything; return the summary (also written to ``out/summary.json``).
 
+    ``progress(message, done, total)`` is called after each render and analysis step.
+    """
     t0 = time.perf_counter()
-    plan = QUICK if quick else FULL
-    say = step or (lambda _msg: None)
+    sizes = QUICK if quick else FULL
     scene = load_scene(preset)
     out.mkdir(parents=True, exist_ok=True)
-    cache = out / "cache"
-    cache.mkdir(exist_ok=True)
-    sw = scene.sweep
-    seed = scene.render.seed
-    pixel_deg = scene.pixel_angle_arcsec / 3600
+    requests = render_requests(scene, sizes)
+    total = len(requests) + len(ANALYSIS)
+    done = [0]
 
-    say("render: calibration sweep")
-    cal_scene = _sweep(scene, sw.start_deg, sw.stop_deg, sw.count, plan.sweep_spp, seed)
-    cal_irr, cal_angle = cached_render(cal_scene, cache, "calibration")
-    say("render: test sweep (other angles, other seed)")
-    half = (sw.stop_deg - sw.start_deg) / (sw.count - 1) / 2
-    test_scene = _sweep(scene, sw.start_deg + half, sw.stop_deg - half, sw.count - 1,
-                        plan.sweep_spp, seed + 1)
-    test_irr, test_angle = cached_render(test_scene, cache, "test")
-    say("render: fixed angles and their derivative")
-    lo, hi, k = FIXED_ANGLES_DEG[0], FIXED_ANGLES_DEG[-1], len(FIXED_ANGLES_DEG)
-    h = DERIVATIVE_STEP_PX * pixel_deg
-    fixed_irr, fixed_angle = cached_render(
-        _sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2), cache, "fixed")
-    minus, _ = cached_render(_sweep(scene, lo - h, hi - h, k, plan.fixed_spp, seed + 3),
-                             cache, "fixed-minus")
-    plus, _ = cached_render(_sweep(scene, lo + h, hi + h, k, plan.fixed_spp, seed + 3),
-                            cache, "fixed-plus")
-    derivative = (plus.astype(np.float64) - minus) / (2 * DERIVATIVE_STEP_PX)
-    say("render: one pixel in 1/100 px steps (S-curve)")
-    s_irr, s_angle = cached_render(
-        _sweep(scene, S_CURVE_START_DEG, S_CURVE_START_DEG + pixel_deg, 101, plan.s_curve_spp,
-               seed + 4), cache, "s-curve")
-    say("render: the band (450-1000 nm) at the fixed angles and over one pixel")
-    band = {"spectrum.kind": "band"}
-    band_fixed, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
-                                          band), cache, "band-fixed")
-    band_s, _ = cached_render(replace(_sweep(scene, S_CURVE_START_DEG,
-                                             S_CURVE_START_DEG + pixel_deg, 101,
-                                             plan.s_curve_spp, seed + 4), band),
-                              cache, "band-s-curve")
-    stray_fixed = {}
-    for label, base_updates, updates in STRAY_CASES:
-        def fixed_with(u, tag):
-            sc = replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2), u) if u else None
-            return cached_render(sc, cache, tag)[0] if sc is not None else fixed_irr
-        base_irr = fixed_with(base_updates, "stray-base-" + "-".join(sorted(base_updates)))
-        with_irr = fixed_with(base_updates | updates, "stray-" + "-".join(sorted(updates)))
-        stray_fixed[label] = (base_irr, with_irr)
-    spots = []
-    for frac in SUNSPOT_FRACTIONS:
-        spotted, _ = cached_render(replace(_sweep(scene, lo, hi, k, plan.fixed_spp, seed + 2),
-                                           {"sun.sunspot_area_fraction": frac}), cache,
-                                   f"sunspot-{frac:g}")
-        spots.append(spotted[3])
-    say("render: both channels over a 2-D stage grid (cross-axis coupling)")
-    m2 = plan.coupling_grid
-    two = replace(_sweep(scene, sw.start_deg, sw.stop_deg, m2, plan.sweep_spp, seed + 7), {
-        "ccd.channels": "xy", "sweep.cross_start_deg": sw.start_deg,
-        "sweep.cross_stop_deg": sw.stop_deg, "sweep.cross_count": m2})
-    two_out = cached_run(two, cache, "two-axis")
-    two_x, _ = read_channel(two_out / "frames.exr", "irradiance")
-    two_y, _ = read_channel(two_out / "frames.exr", "irradiance_y")
-    stage2, cross2 = two.sweep.grid_rad()
-    coupling = coupling_study(np.stack([np.asarray(two_x), np.asarray(two_y)], axis=1), stage2,
-                              cross2, count=m2, cross_count=m2,
-                              pixel_angle_arcsec=scene.pixel_angle_arcsec)
-    say("render: a 60 arcsec window in 1 arcsec steps (Fig. 5)")
-    fine_irr, fine_angle = cached_render(
-        _sweep(scene, FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, plan.sweep_spp, seed + 5),
-        cache, "fine")
+    def step(message: str) -> None:
+        done[0] += 1
+        if progress:
+            progress(message, done[0], total)
 
-    say("render: the test sweep at perihelion and aphelion")
-    distances = []
-    for label, day in SOLAR_DATES:
-        sc = replace(test_scene, {"sun.date": day}, source="reproduce")
-        irr, ang = cached_render(sc, cache, f"test-{label}")
-        distances.append((f"{label} ({day})", sc.sun.au, irr, ang))
-    distances.append(("1 AU (the test sweep)", 1.0, test_irr, test_angle))
+    r = execute(requests, scene, sizes, out / "cache", step)
+    render_s = time.perf_counter() - t0
+    cal, test, fixed = r["calibration"], r["test"], r["fixed"]
+    fixed_deg = np.rad2deg(fixed.stage_rad)
+    derivative = (r["fixed-plus"].x.astype(np.float64) - r["fixed-minus"].x) \
+        / (2 * DERIVATIVE_STEP_PX)
+    reference = reference_from_frames(cal.x)
+    bias = scene.detector.bias_dn
 
-    say("expose: calibration, test and fine sweeps")
     conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
-    cal_dn, cal_flags = expose_frames(cal_irr, conv, noise_seed=1,
-                                      realizations=plan.sweep_realizations)
-    test_dn, test_flags = expose_frames(test_irr, conv, noise_seed=2,
-                                        realizations=plan.sweep_realizations)
-    fine_dn, fine_flags = expose_frames(fine_irr, conv, noise_seed=3,
-                                        realizations=plan.fine_realizations)
+    cal_dn = expose_frames(cal.x, conv, noise_seed=1, realizations=sizes.sweep_realizations)
+    test_dn = expose_frames(test.x, conv, noise_seed=2, realizations=sizes.sweep_realizations)
+    fine_dn = expose_frames(r["fine"].x, conv, noise_seed=3,
+                            realizations=sizes.fine_realizations)
+    step("expose: calibration, test and fine sweeps")
 
-    say("cases: random error (eq. 4, A6, Cramer-Rao)")
-    random_main = cases.random_error(fixed_irr, derivative, np.rad2deg(fixed_angle), scene,
-                                     realizations=plan.realizations)
-    random_deltas = cases.random_error(fixed_irr[2:3], derivative[2:3],
-                                       np.rad2deg(fixed_angle[2:3]), scene, deltas=DELTAS,
-                                       realizations=plan.realizations, include_physical=False)
-    say("cases: method, fixed, invariance, asymmetry")
-    method = cases.method_error(s_irr, s_angle)
-    ghost = tuple((label, *(effects.band_effect(b, w, np.rad2deg(fixed_angle), method, method,
-                                              threshold_fraction=f) for f in (0.1, 0.0)))
-                  for label, (b, w) in stray_fixed.items())
-    spectral = effects.band_effect(fixed_irr, band_fixed, np.rad2deg(fixed_angle),
-                                 method, cases.method_error(band_s, s_angle))
-    fixed = cases.fixed_error(cal_irr, cal_angle, scene)
-    uniform = replace(scene, {"detector.prnu_sigma": 0.0,
+    random_main = cases.random_error(fixed.x, derivative, fixed_deg, scene,
+                                     realizations=sizes.realizations)
+    random_deltas = cases.random_error(fixed.x[2:3], derivative[2:3], fixed_deg[2:3], scene,
+                                       deltas=DELTAS, realizations=sizes.realizations,
+                                       include_physical=False)
+    step("cases: random error (eq. 4, A6, Cramer-Rao)")
+
+    cal_peaks = peaks_above(cal_dn[0], bias)
+    reductions = {s.name: build_reduction(s, cal_peaks, scene, bias_dn=bias,
+                                          reference=reference) for s in EFFICIENCY_SPECS}
+    efficiency = cases.estimator_efficiency(fixed.x, derivative, fixed_deg, scene, reductions,
+                                            realizations=sizes.realizations)
+    step("estimators against the Cramer-Rao bound")
+
+    preset_threshold = reductions["centroid"].spec.threshold
+    method_peak = float(np.median(cal.x.max(axis=1)))
+    method = cases.method_error(r["s-curve"].x, r["s-curve"].stage_rad,
+                                reference_peak=method_peak)
+    band_method = cases.method_error(r["band-s-curve"].x, r["s-curve"].stage_rad,
+                                     reference_peak=float(np.median(r["band-fixed"].x.max(1))))
+    ghost = []
+    for label, base_updates, updates in STRAY_CASES:
+        base, with_ = (r[k].x for k in stray_labels(base_updates, updates))
+        ghost.append((label, *(effects.band_effect(base, with_, fixed_deg, method, method,
+                                                   threshold_fraction=f) for f in (0.1, 0.0))))
+    spectral = effects.band_effect(fixed.x, r["band-fixed"].x, fixed_deg, method, band_method)
+    fixed_err = cases.fixed_error(cal.x, cal.stage_rad, scene)
+    uniform = replace(scene, {"detector.prnu_fraction": 0.0,
                               "detector.dark_nonuniformity_sigma": 0.0})
-    inv = cases.invariance(fixed_irr[3], uniform)
+    inv = cases.invariance(fixed.x[3], uniform)
     disc = disc_model(scene)
     n_glass = scene.lens.index_at(scene.sun.wavelength_nm)
-    asym = cases.asymmetry(cal_irr, cal_angle, fixed_irr[3], scene,
+    asym = cases.asymmetry(cal.x, cal.stage_rad, fixed.x[3], scene,
                            central_radiance=disc.central_radiance,
                            transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2,
                            spot_fractions=SUNSPOT_FRACTIONS)
-    c0 = threshold_centroid(fixed_irr[3:4], threshold_fraction=0.1).position_px[0]
-    sunspot_rendered = np.array([threshold_centroid(sp[None], threshold_fraction=0.1)
-                                 .position_px[0] - c0 for sp in spots])
-    solar = effects.solar_distance(cal_irr, cal_angle, distances)
-    say("misalignment sensitivity (lens decentre and tilt, CCD tilt and rotation, defocus)")
-    def render_strips(sc: Scene, angles_rad: np.ndarray) -> np.ndarray:
-        return StripTracer(sc, spp=plan.sweep_spp, seed=seed + 6).render(
-            angles_rad, np.arange(len(angles_rad)))
+    c0 = threshold_centroid(fixed.x[3:4], threshold_fraction=0.1).position_px[0]
+    sunspot_rendered = np.array([threshold_centroid(r[f"sunspot-{f:g}"].x[3:4],
+                                                    threshold_fraction=0.1).position_px[0] - c0
+                                 for f in SUNSPOT_FRACTIONS])
+    two = r["two-axis"]
+    m2 = sizes.coupling_grid
+    stage2, cross2 = two.scene.sweep.grid_rad()
+    coupling = coupling_study(np.stack([two.frames["x"], two.frames["y"]], axis=1), stage2,
+                              cross2, count=m2, cross_count=m2,
+                              pixel_angle_arcsec=scene.pixel_angle_arcsec)
+    tol = tolerances.sensitivities(scene, {label: r[f"misalign-{label}"].x
+                                           for label, _ in tolerances.perturbed()}, fixed_deg)
+    step("cases: method, fixed, invariance, asymmetry, stray light")
 
-    tol = tolerances.sensitivities(scene, render_strips)
-    say("experiment: calibrate on one sweep, test on the other")
-    exp = experiment.paper_experiment(cal_dn, cal_flags, cal_angle, test_dn, test_flags,
-                                      test_angle, scene)
-    edge = experiment.paper_experiment(
-        cal_dn, cal_flags, cal_angle, test_dn, test_flags, test_angle, scene,
-        spec=summary.EDGE_SPEC, keep_truncated=False)
-    fine = summary.fine_output(cal_dn, cal_flags, cal_angle, fine_dn, fine_flags, fine_angle)
-    say("experiment: detector variants (what limits the accuracy)")
-    variants = []
-    for label, updates in EXPERIMENT_VARIANTS:
-        sc = replace(scene, updates, source="reproduce variant")
-        c = conversion(sc.detector, sc.ccd, sc.sun.wavelength_nm)
-        a = expose_frames(cal_irr, c, noise_seed=1, realizations=plan.sweep_realizations)
-        b = expose_frames(test_irr, c, noise_seed=2, realizations=plan.sweep_realizations)
-        variants.append((label, experiment.paper_experiment(*a, cal_angle, *b, test_angle, sc)))
+    distances = [(f"{name} ({day})", r[f"test-{name}"].scene.sun.au, r[f"test-{name}"].x,
+                  test.stage_rad) for name, day in SOLAR_DATES]
+    distances.append(("1 AU (the test sweep)", 1.0, test.x, test.stage_rad))
+    solar = tuple(effects.solar_distance(
+        cal.x, cal.stage_rad, distances, scene,
+        build_reduction(s, peaks_above(cal.x, 0.0), scene, bias_dn=0.0, reference=reference,
+                        weighted=False)) for s in (PAPER_SPEC, PRESET_SPEC, BEST_SPEC))
+    step("solar distance")
 
-    say("report")
+    def run(spec, **kw):
+        return experiment.paper_experiment(*cal_dn, cal.stage_rad, *test_dn, test.stage_rad,
+                                           scene, spec=spec, reference=reference, **kw)
+
+    exps = {s.name: run(s) for s in (PAPER_SPEC, PRESET_SPEC, BEST_SPEC)}
+    edge = run(summary.EDGE_SPEC, field="untruncated")
+    fine = summary.fine_output(build_reduction(PRESET_SPEC, cal_peaks, scene, bias_dn=bias,
+                                               reference=reference),
+                               cal_dn, cal.stage_rad, fine_dn, r["fine"].stage_rad, scene)
+    step("experiment: calibrate on one sweep, test on the other")
+
+    peak = float(fixed.x[2].max())
+    readings = sensors.readings_study(cal.x, cal.stage_rad, test.x, test.stage_rad, scene,
+                                      peak_irradiance=peak,
+                                      realizations=sizes.sweep_realizations,
+                                      specs=(PRESET_SPEC, BEST_SPEC), reference=reference)
+    step("readings of the paper's detector figures")
+    monte_carlo = sensors.sensor_monte_carlo(cal.x, cal.stage_rad, test.x, test.stage_rad,
+                                             scene, sensors=sizes.sensors,
+                                             realizations=sizes.sweep_realizations,
+                                             specs=(PRESET_SPEC, BEST_SPEC),
+                                             reference=reference)
+    step(f"sensor Monte Carlo ({sizes.sensors} sensors)")
+
     result = summary.Results(
-        scene=scene, plan_name="quick" if quick else "full", random=random_main,
-        random_deltas=random_deltas, method=method, fixed=fixed, invariance=inv,
-        asymmetry=asym, experiment=exp, edge=edge, fine=fine, variants=tuple(variants),
-        tolerances=tol, solar=solar, spectral=spectral, ghost=ghost,
-        sunspot_rendered=sunspot_rendered, coupling=coupling,
-        fixed_profile=fixed_irr[2], wall_s=time.perf_counter() - t0)
+        scene=scene, plan_name=sizes.name, random=random_main, random_deltas=random_deltas,
+        efficiency=efficiency, method=method, fixed=fixed_err, invariance=inv,
+        asymmetry=asym, experiments=exps, preset_estimator=PRESET_SPEC.name,
+        best_estimator=BEST_SPEC.name, edge=edge, fine=fine, readings=readings,
+        monte_carlo=monte_carlo, tolerances=tol, solar=solar, spectral=spectral,
+        ghost=tuple(ghost), sunspot_rendered=sunspot_rendered, coupling=coupling,
+        fixed_profile=fixed.x[2], threshold_dn=preset_threshold,
+        timing=summary.Timing(render_s=sum(v.wall_s for v in r.values()),
+                              renders=len(r), cached=sum(v.cached for v in r.values()),
+                              this_run_render_s=render_s,
+                              analysis_s=time.perf_counter() - t0 - render_s))
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())
     atomic_write_bytes(out / "report.html", doc.html.encode())
     atomic_write_json(out / "summary.json", doc.summary)
+    step("report")
     return doc.summary

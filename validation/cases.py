@@ -15,7 +15,8 @@ import numpy as np
 from centroid.angles import position_to_angle
 from centroid.calibration import ARCMIN, fit_calibration
 from centroid.estimators import TRUNCATED, edge_position, threshold_centroid
-from detector.model import conversion, signal_dn
+from centroid.reduction import Reduction, fixed_threshold
+from detector.model import QUANTISATION_VAR_DN2, conversion, noise_floor_e, signal_dn
 from detector.noise import expose_frames
 from scenes.load import replace
 from scenes.schema import Scene
@@ -29,7 +30,6 @@ from validation.budget import (
 from validation.profile import ideal_lens_strip
 
 ARCSEC = ARCMIN / 60
-QUANTISATION_VAR_DN2 = 1.0 / 12.0
 
 
 def _noise_free_dn(irradiance: np.ndarray, scene: Scene) -> tuple[np.ndarray, object]:
@@ -38,6 +38,13 @@ def _noise_free_dn(irradiance: np.ndarray, scene: Scene) -> tuple[np.ndarray, ob
 
 
 # ---------------------------------------------------------------------------- random error
+
+def physical_sigma_dn(signal_dn_: np.ndarray, scene: Scene) -> np.ndarray:
+    """Per-pixel noise sigma (DN) of the physical model for a noise-free signal above bias:
+    shot (signal / g), read and quantisation."""
+    g = scene.detector.gain_e_per_dn
+    return np.sqrt(np.maximum(signal_dn_, 0.0) / g + (noise_floor_e(scene.detector) / g) ** 2)
+
 
 @dataclass(frozen=True)
 class RandomErrorPoint:
@@ -100,9 +107,7 @@ def random_error(irradiance: np.ndarray, derivative: np.ndarray, angles_deg: np.
                 white = delta * signal[k].max()
                 sigma_i = np.full(mu.shape[1], np.sqrt(white**2 + QUANTISATION_VAR_DN2))
             else:
-                g = sc.detector.gain_e_per_dn
-                sigma_i = np.sqrt(signal[k] / g + (sc.detector.read_noise_e / g) ** 2
-                                  + QUANTISATION_VAR_DN2)
+                sigma_i = physical_sigma_dn(signal[k], sc)
             s_eq = float(np.sqrt(np.mean(sigma_i[mu[k] > threshold] ** 2)))
             d_dn = derivative[k] * conv.response_dn
             crlb = crlb_sigma_px(d_dn, sigma_i)
@@ -115,6 +120,56 @@ def random_error(irradiance: np.ndarray, derivative: np.ndarray, angles_deg: np.
                 eq4_px=eq4_sigma_px(stats.n, stats.area, s_eq / stats.peak),
                 exact_px=centroid_sigma_px(mu[k], threshold, sigma_i), crlb_px=crlb,
                 efficiency=(crlb / sigma) ** 2))
+    return tuple(points)
+
+
+@dataclass(frozen=True)
+class EstimatorPoint:
+    """One estimator at one angle under the scene's own noise: scatter against the bound.
+
+    ``efficiency`` = (bound / sigma)^2; positions in pixels.
+    """
+
+    name: str
+    angle_deg: float
+    realizations: int
+    sigma_px: float
+    sigma_error_px: float
+    crlb_px: float
+    efficiency: float
+
+
+def estimator_efficiency(irradiance: np.ndarray, derivative: np.ndarray,
+                         angles_deg: np.ndarray, scene: Scene,
+                         reductions: dict[str, Reduction], *, realizations: int = 500,
+                         noise_seed: int = 100) -> tuple[EstimatorPoint, ...]:
+    """Scatter of each reduction's positions over noisy realizations at fixed angles.
+
+    Parameters
+    ----------
+    irradiance, derivative : (m, n_pixels) noise-free strips at the fixed angles and
+        their derivative with the image position (irradiance per pixel of shift)
+    reductions : name -> the reduction (estimator, fixed threshold, template)
+
+    Notes
+    -----
+    Every reduction sees the same DN (one exposure of the scene's detector). The bound is
+    Cramer-Rao for the physical model's per-pixel sigma_i (shot, read, quantisation)
+    and the rendered derivative: var >= 1 / sum_i (d mu_i / dx)^2 / sigma_i^2.
+    """
+    mu, conv = _noise_free_dn(irradiance, scene)
+    signal = mu - scene.detector.bias_dn
+    dn, flags = expose_frames(irradiance.astype(np.float32), conv, noise_seed=noise_seed,
+                              realizations=realizations)
+    points = []
+    for k, angle in enumerate(angles_deg):
+        crlb = crlb_sigma_px(derivative[k] * conv.response_dn, physical_sigma_dn(signal[k], scene))
+        for name, red in reductions.items():
+            pos = red.positions(dn[k], flags[k]).position_px
+            sigma = float(np.nanstd(pos, ddof=1))
+            points.append(EstimatorPoint(name, float(angle), realizations, sigma,
+                                         sigma / np.sqrt(2 * (realizations - 1)), crlb,
+                                         (crlb / sigma) ** 2))
     return tuple(points)
 
 
@@ -139,8 +194,14 @@ class MethodError:
 
 
 def method_error(irradiance: np.ndarray, stage_angle_rad: np.ndarray,
-                 thresholds=(0.0, 0.05, 0.1, 0.2, 0.5)) -> MethodError:
+                 thresholds=(0.0, 0.05, 0.1, 0.2, 0.5),
+                 reference_peak: float | None = None) -> MethodError:
     """S-curve of a noise-free sweep over (at least) one pixel.
+
+    Parameters
+    ----------
+    thresholds : fractions of ``reference_peak`` (a fixed v_g, as the experiment has it)
+        or, without it, of each strip's own peak
 
     Notes
     -----
@@ -152,8 +213,15 @@ def method_error(irradiance: np.ndarray, stage_angle_rad: np.ndarray,
     ref = threshold_centroid(irradiance, threshold=0.0).position_px
     b, a = np.polyfit(t, ref, 1)
     truth = a + b * t
-    errors = np.stack([threshold_centroid(irradiance, threshold_fraction=f).position_px - truth
-                       if f > 0 else ref - truth for f in thresholds])
+
+    def at(f):
+        if f == 0:
+            return ref
+        if reference_peak is None:
+            return threshold_centroid(irradiance, threshold_fraction=f).position_px
+        return threshold_centroid(irradiance, threshold=f * reference_peak).position_px
+
+    errors = np.stack([at(f) - truth for f in thresholds])
     return MethodError(tuple(thresholds), truth, errors, np.ptp(errors, axis=1))
 
 
@@ -171,19 +239,23 @@ class FixedError:
 
 
 def fixed_error(irradiance: np.ndarray, stage_angle_rad: np.ndarray, scene: Scene, *,
-                prnu=(0.0, 0.025, 0.05, 0.1, 0.15, 0.2), threshold_fraction: float = 0.1,
+                prnu=(0.0, 0.01, 0.02, 0.035, 0.05, 0.1), threshold_fraction: float = 0.1,
                 segment_arcmin: float = 5.0) -> FixedError:
     """PRNU's fixed error: noise-free DN frames of one sensor instance per PRNU level.
 
+    ``prnu`` are rms values of the map (``prnu_reading = "sigma"``). The threshold is
+    fixed at ``threshold_fraction`` of the sweep's median peak, as in the experiment.
     Before: positions through the lens model; after: the piecewise-linear calibration
     fitted on the even frames and scored on the odd ones (out of sample). Frames whose
     image is truncated are left out.
     """
     rows = []
     for level in prnu:
-        sc = replace(scene, {"detector.prnu_sigma": level})
+        sc = replace(scene, {"detector.prnu_fraction": level, "detector.prnu_reading": "sigma"})
         mu, _ = _noise_free_dn(irradiance, sc)
-        est = threshold_centroid(mu, threshold_fraction=threshold_fraction)
+        signal = mu - sc.detector.bias_dn
+        est = threshold_centroid(signal, threshold=fixed_threshold(signal.max(axis=-1),
+                                                                    threshold_fraction))
         ok = est.flag == 0
         pos, truth = est.position_px[ok], np.asarray(stage_angle_rad)[ok]
         before = position_to_angle(pos, pitch_um=sc.ccd.pitch_um,

@@ -12,8 +12,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from centroid.calibration import ARCMIN, fit_calibration
+from centroid.calibration import ARCMIN
 from centroid.estimators import threshold_centroid
+from centroid.reduction import Reduction
+from scenes.schema import Scene
+from validation.experiment import calibrate_sweep, score
 
 if TYPE_CHECKING:
     from validation.cases import MethodError
@@ -23,15 +26,17 @@ ARCSEC = ARCMIN / 60
 
 @dataclass(frozen=True)
 class SolarDistance:
-    """A calibration made at 1 AU applied at other distances (noise-free centroids).
+    """A calibration made at 1 AU applied at other distances (noise-free strips).
 
     Attributes
     ----------
+    estimator : the reduction's estimator
     label, au : each distance's name and value
     max_central_arcsec : largest error within +-``central_deg``
     max_arcsec : largest error over the whole field (truncated images included)
     """
 
+    estimator: str
     label: tuple[str, ...]
     au: tuple[float, ...]
     central_deg: float
@@ -39,29 +44,30 @@ class SolarDistance:
     max_arcsec: np.ndarray
 
 
-def solar_distance(cal_irr: np.ndarray, cal_angle_rad: np.ndarray, others, *,
-                   central_deg: float = 0.8, threshold_fraction: float = 0.1,
+def solar_distance(cal_irr: np.ndarray, cal_angle_rad: np.ndarray, others, scene: Scene,
+                   reduction: Reduction, *, central_deg: float = 0.8,
                    segment_arcmin: float = 5.0) -> SolarDistance:
     """Calibrate on the 1 AU sweep; score sweeps at other distances with it.
 
-    ``others``: sequence of (label, au, irradiance, angle_rad). The centroid is immune to
-    a symmetric change of the image to first order (the disc grows by 1.7 % from 1 AU to
-    perihelion); what moves is the S-curve and, above all, the truncated centroid, whose
-    value depends on how much of the disc is left.
+    ``others``: sequence of (label, au, irradiance, angle_rad); ``reduction`` works on
+    irradiance (bias 0). The centroid is immune to a symmetric change of the image to
+    first order (the disc grows by 1.7 % from 1 AU to perihelion); what moves is the
+    S-curve and, above all, the truncated centroid, whose value depends on how much of the
+    disc is left. A template fit is told the disc's size (the template stretched by
+    1 / au, the distance being known from the ephemeris).
     """
-    est = threshold_centroid(cal_irr, threshold_fraction=threshold_fraction)
-    cal = fit_calibration(est.position_px, cal_angle_rad, segment_rad=segment_arcmin * ARCMIN)
+    n = scene.ccd.n_pixels
+    cal = calibrate_sweep(reduction, np.asarray(cal_irr)[:, None, :], None, cal_angle_rad, n,
+                          segment_arcmin=segment_arcmin)
     labels, aus, central, whole = [], [], [], []
     for label, au, irr, angle in others:
-        pos = threshold_centroid(irr, threshold_fraction=threshold_fraction).position_px
-        err = (cal(pos) - angle) / ARCSEC
-        inside = np.abs(angle) <= np.deg2rad(central_deg)
+        exp = score(cal, np.asarray(irr)[:, None, :], None, angle, scene, disc_scale=1.0 / au)
         labels.append(label)
         aus.append(float(au))
-        central.append(np.nanmax(np.abs(err[inside])))
-        whole.append(np.nanmax(np.abs(err)))
-    return SolarDistance(tuple(labels), tuple(aus), central_deg, np.asarray(central),
-                         np.asarray(whole))
+        central.append(exp.max_error_within(central_deg))
+        whole.append(exp.max_error())
+    return SolarDistance(reduction.spec.name, tuple(labels), tuple(aus), central_deg,
+                         np.asarray(central), np.asarray(whole))
 
 
 # ------------------------------------------------------------------------------ spectrum

@@ -3,18 +3,32 @@
 Feng's table: more than 900 positions over the whole field, a piecewise-linear correction
 with one segment every 5 arcmin, then the error everywhere in the field below 2", the
 random part sigma = 0.4" (3 sigma = 1.2"), so a "30-point subdivision" of the 58" pixel.
+
+The reduction is :mod:`centroid.reduction`'s, the one ``sunstrip calibrate`` and
+``reduce`` use: a fixed threshold from the calibration sweep, knots in stage angle, a
+table per regime (whole, truncated low, truncated high).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.calibration import ARCMIN, fit_calibration
-from centroid.estimators import NO_SUN, SATURATED, TRUNCATED
-from centroid.registry import EstimatorSpec, estimate
+from centroid.calibration import ARCMIN
+from centroid.estimators import TRUNCATED, threshold_centroid
+from centroid.reduction import (
+    Reduction,
+    RegimeSums,
+    StageCalibration,
+    fit_stage_calibration,
+    fixed_threshold,
+)
+from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference
+from centroid.template import template_from_strips
+from detector.model import noise_floor_e
 from scenes.schema import Scene
 
 ARCSEC = ARCMIN / 60
@@ -28,10 +42,11 @@ class Experiment:
     ----------
     test_angle_deg : (n,) truth
     uncalibrated_arcsec, calibrated_arcsec : (n, K) errors through the lens model and
-        through the calibration; NaN where the Sun is missing or saturated
-    truncated : (n, K) the image touches the array's end (kept: the calibration follows
-        the truncated centroid, which stays monotonic)
+        through the calibration; NaN where the Sun is missing or saturated, or where the
+        calibration has no table (a truncated image under ``field = "untruncated"``)
+    truncated : (n, K) the image touches the array's end
     segment_arcmin, n_calibration : the calibration's segment and its number of angles
+    estimator : the estimator's name
     """
 
     test_angle_deg: np.ndarray
@@ -40,6 +55,7 @@ class Experiment:
     truncated: np.ndarray
     segment_arcmin: float
     n_calibration: int
+    estimator: str = "centroid"
 
     def _valid(self, whole_field: bool) -> np.ndarray:
         ok = np.isfinite(self.calibrated_arcsec)
@@ -81,11 +97,105 @@ class Experiment:
         ok = self._valid(whole_field).any(axis=1)
         return float(self.test_angle_deg[ok].min()), float(self.test_angle_deg[ok].max())
 
+    def worst_angle_deg(self, whole_field: bool = True) -> float:
+        """The test angle of the largest calibrated error."""
+        e = np.where(self._valid(whole_field), np.abs(self.calibrated_arcsec), -1.0)
+        return float(self.test_angle_deg[np.unravel_index(np.argmax(e), e.shape)[0]])
+
+
+def reference_from_frames(frames: np.ndarray) -> Reference:
+    """Template and reference strip from noise-free frames (their own zero-threshold centroid).
+
+    Frames whose image touches an end of the array are left out.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 2 untruncated frames.
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    est = threshold_centroid(frames, threshold=0.0)
+    ok = est.flag == 0
+    if ok.sum() < 2:
+        raise ValueError("fewer than 2 untruncated frames to build a reference")
+    centre = est.position_px[ok]
+    mid = int(np.argmin(np.abs(centre - (frames.shape[1] - 1) / 2)))
+    return Reference(template_from_strips(frames[ok], centre), frames[ok][mid], float(centre[mid]))
+
+
+def noise_weighted(spec: EstimatorSpec, scene: Scene) -> EstimatorSpec:
+    """``spec`` with the scene's noise model (template fits weight by it).
+
+    The physical model's variance is mu / g + (floor / g)^2 DN^2; the paper's white noise
+    weighs every pixel alike, so it leaves ``spec`` unweighted.
+    """
+    det = scene.detector
+    if spec.name not in ("template", "truncation_aware") or det.noise_model != "physical":
+        return spec
+    return dataclasses.replace(spec, gain_e_per_dn=det.gain_e_per_dn,
+                               noise_floor_dn=noise_floor_e(det) / det.gain_e_per_dn)
+
+
+def peaks_above(strips: np.ndarray, bias_dn: float) -> np.ndarray:
+    """Each strip's peak above the bias (the input of a fixed threshold)."""
+    return np.asarray(strips, np.float32).max(axis=-1) - np.float32(bias_dn)
+
+
+def build_reduction(spec: EstimatorSpec, peaks_dn: np.ndarray, scene: Scene, *,
+                    bias_dn: float, reference: Reference | None = None,
+                    weighted: bool = True) -> Reduction:
+    """The reduction a calibration sweep defines: its threshold fixed, its noise model.
+
+    ``peaks_dn`` are the calibration strips' peaks above the bias: a threshold given as a
+    fraction becomes the fixed v_g = fraction x their median
+    (:func:`centroid.reduction.fixed_threshold`), as the paper's eq. 2 has it.
+    ``weighted`` gives the template fits the scene's noise model (DN strips; not for
+    irradiance).
+    """
+    spec = noise_weighted(spec, scene) if weighted else spec
+    if spec.threshold is None:
+        v_g = fixed_threshold(peaks_dn, spec.threshold_fraction)
+        spec = dataclasses.replace(spec, threshold=v_g)
+    if spec.name in NEEDS_REFERENCE and reference is None:
+        raise ValueError(f"estimator {spec.name!r} needs a noise-free reference")
+    return Reduction(spec, bias_dn, reference if spec.name in NEEDS_REFERENCE else None)
+
+
+def calibrate_sweep(reduction: Reduction, cal_dn, cal_flags, cal_angle_rad, n_pixels: int, *,
+                    segment_arcmin: float = 5.0, kind: str = "piecewise_linear",
+                    field: str = "whole", meta: dict | None = None) -> StageCalibration:
+    """Positions of a calibration sweep (n, K, n_pixels) and their tables."""
+    est = reduction.positions(cal_dn, cal_flags)
+    sums = RegimeSums(len(cal_angle_rad))
+    sums.add(0, est, n_pixels)
+    return fit_stage_calibration(sums, cal_angle_rad, reduction, n_pixels,
+                                 segment_rad=segment_arcmin * ARCMIN, kind=kind, field=field,
+                                 meta=meta)
+
+
+def score(cal: StageCalibration, test_dn, test_flags, test_angle_rad, scene: Scene, *,
+          disc_scale: float = 1.0) -> Experiment:
+    """Apply a calibration to a test sweep (n, K, n_pixels): the errors against the truth.
+
+    ``disc_scale`` stretches the template to the test's solar disc (R_test / R_cal).
+    """
+    reduction = cal.reduction.for_disc(disc_scale)
+    est = reduction.positions(test_dn, test_flags)
+    truth = np.asarray(test_angle_rad)[:, None]
+    lens = position_to_angle(est.position_px, pitch_um=scene.ccd.pitch_um,
+                             focal_length_mm=scene.lens.focal_length_mm,
+                             n_pixels=scene.ccd.n_pixels)
+    return Experiment(np.rad2deg(np.asarray(test_angle_rad)), (lens - truth) / ARCSEC,
+                      (cal(est) - truth) / ARCSEC, (est.flag & TRUNCATED) > 0,
+                      cal.meta["segment_arcmin"], int(cal.meta["regimes"]["whole"]["angles"]),
+                      reduction.spec.name)
+
 
 def paper_experiment(cal_dn: np.ndarray, cal_flags: np.ndarray, cal_angle_rad: np.ndarray,
                      test_dn: np.ndarray, test_flags: np.ndarray, test_angle_rad: np.ndarray,
                      scene: Scene, *, spec: EstimatorSpec | None = None,
-                     segment_arcmin: float = 5.0, keep_truncated: bool = True) -> Experiment:
+                     reference: Reference | None = None, segment_arcmin: float = 5.0,
+                     field: str = "whole") -> Experiment:
     """Calibrate on one exposed sweep, apply to another.
 
     Parameters
@@ -93,27 +203,12 @@ def paper_experiment(cal_dn: np.ndarray, cal_flags: np.ndarray, cal_angle_rad: n
     cal_dn, test_dn : (n, K, n_pixels) DN frames; cal_flags, test_flags their pixel flags
     cal_angle_rad, test_angle_rad : (n,) truth angles
     spec : the estimator (default: the paper's thresholded centroid, 10 % of the peak)
-    keep_truncated : use frames whose image touches the array's end. Right for the
-        centroid (it stays monotonic there), wrong for the first edge (it sticks at 0).
+    reference : the noise-free template the template fits need
+    field : "whole" calibrates and scores every strip; "untruncated" whole images only
     """
-    spec = spec or EstimatorSpec()
-
-    def positions(dn, flags):
-        est = estimate(spec, np.asarray(dn, np.float64), saturated=flags)
-        cut = (est.flag & TRUNCATED) > 0
-        bad = ((est.flag & (NO_SUN | SATURATED)) > 0) | (cut & (not keep_truncated))
-        return np.where(bad, np.nan, est.position_px), cut
-
-    cal_pos, _ = positions(cal_dn, cal_flags)
-    with np.errstate(invalid="ignore"):
-        counts = np.isfinite(cal_pos).sum(axis=1)
-        mean = np.where(counts > 0, np.nansum(cal_pos, axis=1) / np.maximum(counts, 1), np.nan)
-    cal = fit_calibration(mean, cal_angle_rad, segment_rad=segment_arcmin * ARCMIN)
-    pos, truncated = positions(test_dn, test_flags)
-    truth = np.asarray(test_angle_rad)[:, None]
-    lens = position_to_angle(pos, pitch_um=scene.ccd.pitch_um,
-                             focal_length_mm=scene.lens.focal_length_mm,
-                             n_pixels=scene.ccd.n_pixels)
-    return Experiment(np.rad2deg(np.asarray(test_angle_rad)), (lens - truth) / ARCSEC,
-                      (cal(pos) - truth) / ARCSEC, truncated, segment_arcmin,
-                      int(np.isfinite(mean).sum()))
+    bias = scene.detector.bias_dn
+    red = build_reduction(spec or EstimatorSpec(), peaks_above(cal_dn, bias), scene,
+                          bias_dn=bias, reference=reference)
+    cal = calibrate_sweep(red, cal_dn, cal_flags, cal_angle_rad, scene.ccd.n_pixels,
+                          segment_arcmin=segment_arcmin, field=field)
+    return score(cal, test_dn, test_flags, test_angle_rad, scene)

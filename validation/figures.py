@@ -19,7 +19,8 @@ from validation.plots import style_axes as _style
 if TYPE_CHECKING:
     from validation.experiment import Experiment
 
-__all__ = ["error_vs_angle", "fig4_output_vs_angle", "fig5_fine_output"]
+__all__ = ["error_vs_angle", "error_vs_angle_estimators", "fig4_output_vs_angle",
+           "fig5_fine_output", "monte_carlo_histogram"]
 
 #: The paper's accuracy claim after calibration, arcsec (Feng: below 2" everywhere).
 PAPER_MAX_ERROR_ARCSEC = 2.0
@@ -177,4 +178,68 @@ def error_vs_angle(exp: Experiment) -> Figure:
         after.set_ylim(-lim, lim)
     _style(before, legend=True)
     _style(after, "angle [deg]", legend=True)
+    return fig
+
+
+def error_vs_angle_estimators(experiments: dict[str, Experiment]) -> Figure:
+    """The calibrated error over the whole field, one estimator per panel.
+
+    Parameters
+    ----------
+    experiments : estimator name -> its experiment on the same test sweep
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per estimator, sharing both axes: every realization as a point, the
+        truncated zones shaded, the paper's ±2″ dashed; the y range covers the worst
+        error of all, so the panels compare at one scale.
+    """
+    if not experiments:
+        raise ValueError("experiments: nothing to draw")
+    fig = Figure(figsize=(10.0, 2.6 * len(experiments) + 0.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(experiments), 1, sharex=True, sharey=True))
+    worst = 0.0
+    for ax, (name, exp) in zip(axes, experiments.items(), strict=True):
+        angle = np.asarray(exp.test_angle_deg, np.float64)
+        cal = np.asarray(exp.calibrated_arcsec, np.float64)
+        _shade_truncated(ax, angle, np.asarray(exp.truncated, bool).any(axis=1))
+        _scatter_realizations(ax, angle, cal, color="C0", label="realizations")
+        for sign in (1, -1):
+            ax.axhline(sign * PAPER_MAX_ERROR_ARCSEC, color="C3", linestyle="--",
+                       linewidth=0.8, label="paper: ±2″" if sign > 0 else None)
+        worst = max(worst, float(np.nanmax(np.abs(cal))))
+        _style(ax, None, "error [arcsec]", f"{name}: max {exp.max_error():.2f}″ over the "
+               f"field, {exp.max_error(whole_field=False):.2f}″ on whole images", legend=True)
+    axes[0].set_ylim(-1.1 * worst, 1.1 * worst)
+    _style(axes[-1], "stage angle [deg]")
+    return fig
+
+
+def monte_carlo_histogram(monte_carlo) -> Figure:
+    """Histograms over sensors of the calibrated max error and of the random 3 sigma.
+
+    Parameters
+    ----------
+    monte_carlo : sequence of :class:`validation.sensors.SensorMonteCarlo`, one per
+        estimator
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes: the whole-field max error (the paper's 2″ marked) and the random 3 sigma
+        (the paper's 1.2″ marked), each estimator's sensors as one step histogram.
+    """
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    ax_max, ax_3s = fig.subplots(1, 2)
+    for k, mc in enumerate(monte_carlo):
+        for ax, values in ((ax_max, mc.max_error_arcsec), (ax_3s, mc.three_sigma_arcsec)):
+            ax.hist(values, bins=max(5, len(values) // 2), histtype="step", color=f"C{k}",
+                    linewidth=1.5, label=f"{mc.estimator} ({len(values)} sensors)")
+    ax_max.axvline(PAPER_MAX_ERROR_ARCSEC, color="C3", linestyle="--", label="paper: 2″")
+    ax_3s.axvline(3 * PAPER_SIGMA_ARCSEC, color="C3", linestyle="--", label="paper: 1.2″")
+    _style(ax_max, "max error after calibration, whole field [arcsec]", "sensors",
+           "calibrated max error over sensors", legend=True)
+    _style(ax_3s, "3 sigma, random part [arcsec]", "sensors", "random 3 sigma over sensors",
+           legend=True)
     return fig

@@ -1,12 +1,15 @@
-"""The report's sections: each case's table, figure and what it says, from the numbers.
+"""The report's sections on the paper's experiment: readings, random error, the S-curve,
+the experiment, the estimators beyond the paper, the sensor Monte Carlo.
 
-Statements that compare are computed (``_cmp``), so the text follows the results.
+Statements that compare are computed (``_cmp``, ``_where``), so the text follows the
+results. The validation cases' sections: :mod:`validation.narrative_cases`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from validation.narrative_cases import case_sections
 from validation.report import Heading, Image, Paragraph, Table
 
 
@@ -20,68 +23,108 @@ def _cmp(a: float, b: float, rel: float = 0.1) -> str:
     return f"is {a / b:.2f} times it"
 
 
+def _verdict(value: float, limit: float) -> str:
+    return (f"meets the paper's {limit:g}\"" if value < limit
+            else f"misses the paper's {limit:g}\" by {value - limit:.2f}\"")
+
+
+def _where(exp) -> str:
+    """Where the experiment's largest error sits, as measured."""
+    angle = exp.worst_angle_deg()
+    rows = np.isclose(exp.test_angle_deg, angle)
+    cut = bool(exp.truncated[rows].any())
+    return (f"at {angle:+.3f} deg, " + ("where the image runs off the array" if cut
+                                        else "on a whole image"))
+
+
 def narrative(r, m: dict) -> list:
-    px = m["pixel_angle_arcsec"]
-    out = [Heading("Where the simulation and the paper differ, and why")]
-    out.append(Paragraph(
-        f"The paper's eq. 4 with its own numbers (n = 30, A = 1/2, delta = 1/100) gives "
-        f"Delta = 0.032 px = 1.9\"; with the simulated profile (n = {m['pixels_covered']}, "
-        f"A = {_f(m['normalized_area'])}) it gives {_f(m['predicted_delta_arcsec'])}\". The "
-        f"measured scatter of the centroid with white noise of 1/100 of the peak is "
-        f"{_f(m['centroid_sigma_arcsec'])}\" (1 sigma), which "
-        f"{_cmp(m['centroid_sigma_arcsec'], m['a6_sigma_arcsec'])} A6 "
-        f"({_f(m['a6_sigma_arcsec'])}\"). The paper compares its Delta with a measured "
-        f"3 sigma of 1.2\" and a sigma of 0.4\": that fits delta read as a *maximum* "
-        f"fluctuation (about 3 sigma), which makes sigma {_f(m['centroid_sigma_arcsec'] / 3)}\""
-        f" here. Both readings are in the table; the preset's detector follows the 1-sigma "
-        f"reading (its noise, rms over the image, is {100 * _mean_delta(r):.2f} % of the "
-        f"peak above the threshold), and its calibrated 3 sigma "
-        f"({_f(m['calibrated_3sigma_arcsec'])}\") is "
-        f"{m['calibrated_3sigma_arcsec'] / 1.2:.1f} times the paper's 1.2\"."))
-    s_pp = m["s_curve_pp_arcsec"]
-    out.append(Paragraph(
-        f"After calibration the largest error over the field is "
-        f"{_f(m['calibrated_max_error_arcsec'])}\" (paper: < 2\"), over the untruncated "
-        f"field {_f(m['calibrated_max_error_untruncated_arcsec'])}\", inside |angle| <= "
-        f"{m['central_field_deg']} deg {_f(m['calibrated_max_error_central_arcsec'])}\". "
-        f"Three things stop the preset at 2\": the kink where the image starts to leave "
-        f"the array (a 5' segment straddling it cannot follow it), the random error of the "
-        f"1-sigma reading of delta, and the fixed pattern of a "
-        f"{100 * r.scene.detector.prnu_sigma:g} % PRNU; what remains besides is the "
-        f"one-pixel S-curve of the 10 % threshold ({_f(s_pp)}\" peak to peak), which 5' "
-        f"segments ({300 / px:.1f} px) cannot follow either. The detector variants in "
-        f"the experiment's section separate these. Subdivision (pixel / random 3 sigma): "
-        f"{_f(m['subdivision'])} points per pixel (paper: 30)."))
-    out += _random(r, m, px)
-    out += _method(r, px)
+    out = _readings_intro(r, m)
+    out += _random(r, m)
+    out += _method(r, m)
     out += _experiment(r, m)
-    out += _fixed(r)
-    out += _invariance(r, px)
-    out += _asymmetry(r, px)
-    out += _tolerances(r)
-    out += _solar(r)
-    out += _band(r, px)
-    out += _ghost(r, px)
-    out += _coupling(r)
+    out += _beyond(r, m)
+    out += _readings(r, m)
+    out += _monte_carlo(r, m)
+    out += case_sections(r)
     out.append(Heading("Provenance"))
-    s = r.scene
+    s, d = r.scene, r.scene.detector
+    tm = r.timing
     out.append(Paragraph(
         f"Scene `{s.name}`: f = {s.lens.focal_length_mm} mm, R = {_f(s.lens.radius_mm, 6)} mm "
         f"N-BK7 at {s.sun.wavelength_nm} nm, aperture {s.lens.aperture_mm} mm, CCD at "
         f"{_f(s.ccd_distance_mm, 7)} mm (best focus), {s.ccd.n_pixels} x {s.ccd.pitch_um} um, "
         f"Sun semidiameter {_f(s.sun.semidiameter_arcsec, 6)}\", {s.sun.limb_darkening} limb "
-        f"darkening; detector {s.detector.noise_model} noise, PRNU {s.detector.prnu_sigma}, "
-        f"{s.detector.adc_bits}-bit ADC. Plan `{r.plan_name}`; wall time "
-        f"{m['wall_time_s']:.1f} s."))
+        f"darkening; detector {d.noise_model} noise, full well {d.full_well_e:g} e-, read "
+        f"noise {d.read_noise_e:g} e-, {d.gain_e_per_dn:g} e-/DN, exposure "
+        f"{d.exposure_time_ms:g} ms, PRNU {100 * d.prnu_fraction:g} % read as "
+        f"{d.prnu_reading}, {d.adc_bits}-bit ADC. Plan `{r.plan_name}`: {tm.renders} renders "
+        f"({tm.cached} read from the cache in this run) that took {tm.render_s:.1f} s when "
+        f"they were made, {tm.this_run_render_s:.1f} s to render or read now, and "
+        f"{tm.analysis_s:.1f} s of analysis."))
     return out
 
 
-def _mean_delta(r) -> float:
-    """The preset detector's mean sigma / A_m over the fixed angles."""
-    return float(np.mean([p.delta for p in r.random if p.model == "physical"]))
+def _readings_intro(r, m) -> list:
+    rd = m["readings"]
+    px = m["pixel_angle_arcsec"]
+    exp = r.experiment
+    return [Heading("The detector, read as the paper's figures mean"), Paragraph(
+        f"The paper gives delta = 1/100 and compares the Delta it predicts from it (1.9\") with "
+        f"a measured 3 sigma (1.2\"): its delta is a maximum fluctuation, about 3 sigma, so the "
+        f"preset's peak pixel has an SNR of {rd['peak_snr']:.0f} ({rd['peak_signal_e']:.3g} e- "
+        f"of a {rd['full_well_e']:.3g} e- well, {rd['read_noise_e']:g} e- read noise; the "
+        f"exposure, {rd['exposure_time_ms']:g} ms, is what puts that SNR in the on-axis "
+        f"image's brightest pixel). Its PRNU of \"typically 10 %\" is read as a datasheet "
+        f"quotes it, the largest deviation of a pixel from the mean: the median sensor of "
+        f"{r.scene.ccd.n_pixels} pixels then has a map rms of {100 * rd['prnu_sigma']:.2f} %. "
+        f"The threshold is eq. 2's: a fixed v_g = {r.threshold_dn:.1f} DN above the bias, 10 % "
+        f"of the calibration sweep's median peak. The other readings bracket these in the "
+        f"readings table below."), Paragraph(
+        f"With them, after a calibration with knots every 5' of stage angle, the largest error "
+        f"over the whole field (+-{m['field_half_deg']:g} deg) is "
+        f"{_f(m['calibrated_max_error_arcsec'])}\" with the `{r.preset_estimator}` reduction "
+        f"(the paper's centroid where the image is whole, a fit of the visible disc where it "
+        f"runs off the array), which {_verdict(m['calibrated_max_error_arcsec'], 2.0)}; it "
+        f"sits {_where(exp)}. On whole images it is "
+        f"{_f(m['calibrated_max_error_untruncated_arcsec'])}\", and "
+        f"{_f(m['noise_free_max_error_arcsec'])}\" without temporal noise (the S-curve, the "
+        f"PRNU's fixed pattern and the render's noise: "
+        f"{_verdict(m['noise_free_max_error_arcsec'], 2.0)}). The random 3 sigma is "
+        f"{_f(m['calibrated_3sigma_arcsec'])}\" over the whole field and "
+        f"{_f(m['calibrated_3sigma_untruncated_arcsec'])}\" on whole images (paper: 1.2\"): a "
+        f"subdivision of {_f(m['subdivision'])} points per {px:.4g}\" pixel (paper: 30). The "
+        f"paper's centroid alone, truncated images included, reaches "
+        f"{_f(m['paper_algorithm']['calibrated_max_error_arcsec'])}\" over the field. Over "
+        f"{m['sensor_monte_carlo']['sensors']} independent sensors the largest error has a "
+        f"median of {_f(m['sensor_monte_carlo']['max_error_p50_arcsec'])}\" and a 95th "
+        f"percentile of {_f(m['sensor_monte_carlo']['max_error_p95_arcsec'])}\"."),
+        _why(r)]
 
 
-def _random(r, m, px) -> list:
+def _reading(r, prefix: str):
+    return next(res for res in r.readings if res.label.startswith(prefix))
+
+
+def _why(r) -> Paragraph:
+    """What the preset's whole-field error is made of, from the readings' experiments."""
+    def worst(prefix, k=0):
+        return _f(_reading(r, prefix).experiments[k].max_error())
+
+    return Paragraph(
+        f"What it is made of (the readings table below, `{r.preset_estimator}`, largest error "
+        f"over the field): with neither temporal noise nor PRNU, the 10 % threshold's S-curve "
+        f"and the render's noise leave {worst('no temporal noise, uniform')}\"; the PRNU's "
+        f"fixed pattern raises that to {worst('no temporal noise (')}\" (a 5' table cannot "
+        f"follow its one-pixel structure); the temporal noise to {worst('preset')}\". A 5 % "
+        f"threshold, whose S-curve is four times smaller, gives {worst('threshold 5')}\" "
+        f"(the paper gives no threshold, but says its method error is far below 1 % of a "
+        f"pixel, which fits a low one). The template fit has no S-curve: "
+        f"{worst('no temporal noise, uniform', 1)}\" without noise or PRNU, "
+        f"{worst('preset', 1)}\" with both.")
+
+
+def _random(r, m) -> list:
+    px = m["pixel_angle_arcsec"]
     rows = tuple((p.model, _f(p.delta), _f(p.angle_deg), str(p.realizations), str(p.n),
                   _f(p.area), _f(p.sigma_px * px), _f(p.a6_px * px), _f(p.exact_px * px),
                   _f(p.crlb_px * px), _f(p.efficiency))
@@ -90,16 +133,21 @@ def _random(r, m, px) -> list:
     return [
         Heading("Random error"),
         Paragraph(f"{r.random[0].realizations} noisy realizations at each of "
-                  f"{len({p.angle_deg for p in r.random})} fixed angles, fixed threshold at "
-                  "10 % of the noise-free peak. The delta column is sigma / A_m, A_m the "
-                  "peak above the threshold, as A6 has it (delta = 1/100 of the output's "
-                  "peak is 0.0111 of A_m with quantisation). `exact` is the first-order "
-                  "propagation "
+                  f"{len({p.angle_deg for p in r.random})} fixed angles, the threshold fixed "
+                  "at 10 % of the noise-free peak above bias. The paper's eq. 4 with its own "
+                  "numbers (n = 30, A = 1/2, delta = 1/100) gives 1.9\"; with white noise of "
+                  "1/100 of the peak as 1 sigma the simulated centroid scatters by "
+                  f"{_f(m['centroid_sigma_arcsec'])}\", which "
+                  f"{_cmp(m['centroid_sigma_arcsec'], m['a6_sigma_arcsec'])} A6 "
+                  f"({_f(m['a6_sigma_arcsec'])}\"), and a third of that under the paper's "
+                  "reading. The delta column is sigma / A_m, A_m the peak above the "
+                  "threshold, as A6 has it. `exact` is the first-order propagation "
                   "sum (i - x)^2 s_i^2 / (sum v')^2, which is A6 for equal noise; the bound is "
                   "Cramer-Rao for the same noise. White noise: measured and exact agree to "
-                  f"{100 * worst:.1f} % at worst. A6's assumptions (equal noise, symmetric "
-                  "image) fail for the physical model (shot noise grows with the signal) "
-                  "and where quantisation (1/12 DN^2) is not small against the noise."),
+                  f"{100 * worst:.1f} % at worst. Under the preset's physical noise (shot "
+                  "noise grows with the signal, so A6's equal noise does not hold) the "
+                  f"centroid scatters by {_f(m['physical_sigma_arcsec'])}\" (paper: 0.4\"; "
+                  f"bound {_f(m['physical_crlb_arcsec'])}\")."),
         Table(("model", "delta", "angle (deg)", "K", "n", "A", "sigma (\")", "A6 (\")",
                "exact (\")", "CRLB (\")", "efficiency"), rows),
         Image("sigma_vs_delta.png", "sigma against delta, with eq. 4, A6 and the bound"),
@@ -107,189 +155,118 @@ def _random(r, m, px) -> list:
     ]
 
 
-def _method(r, px) -> list:
+def _method(r, m) -> list:
+    px = m["pixel_angle_arcsec"]
     rows = tuple((f"{100 * t:g} %", _f(pp * px), _f(pp, 4))
                  for t, pp in zip(r.method.thresholds, r.method.peak_to_peak_px, strict=True))
     return [Heading("Method error: the S-curve"),
-            Paragraph("A noise-free sweep over one pixel in 1/100 px steps; error against "
-                      "the straight line through the zero-threshold centroid."),
+            Paragraph("A noise-free sweep over one pixel in 1/100 px steps; error against the "
+                      "straight line through the zero-threshold centroid. Each threshold is "
+                      "fixed, a fraction of the calibration sweep's median peak, as the "
+                      f"experiment's is: at its 10 % the S-curve is {_f(m['s_curve_pp_arcsec'])}\" "
+                      "peak to peak, which 5' segments cannot follow."),
             Table(("threshold", "peak to peak (\")", "peak to peak (px)"), rows),
-            Image("s_curve.png", "S-curve for several thresholds")]
+            Image("s_curve.png", "S-curve for several fixed thresholds")]
 
 
 def _experiment(r, m) -> list:
     e = r.experiment
+    regimes = e.n_calibration
     lo, hi = e.field_deg(False)
+    rows = tuple((name, _f(x.max_error()), _f(x.max_error(whole_field=False)),
+                  _f(x.max_error_within(m["central_field_deg"])),
+                  _f(3 * x.random_sigma(True)), _f(3 * x.random_sigma(False)),
+                  _f(x.worst_angle_deg(), 4))
+                 for name, x in r.experiments.items())
     return [Heading("The paper's experiment"),
-            Paragraph(f"Calibration: {e.n_calibration} positions over the whole field, one "
-                      f"segment every {e.segment_arcmin:g}'; test: an independent noisy sweep "
-                      f"at other angles ({len(e.test_angle_deg)} positions). Without "
-                      f"calibration (lens model) the error reaches "
-                      f"{_f(m['uncalibrated_max_error_arcsec'])}\"; after it "
-                      f"{_f(m['calibrated_max_error_arcsec'])}\" (3 sigma: random "
-                      f"{_f(m['calibrated_3sigma_arcsec'])}\" from the scatter of the "
-                      f"realizations at each angle, all errors "
-                      f"{_f(m['calibrated_3sigma_total_arcsec'])}\"). The image is whole from "
-                      f"{_f(lo)} to {_f(hi)} deg; beyond, it is truncated by the array's end "
-                      "and the calibration follows the truncated centroid. Where truncation "
-                      "begins the centroid's slope changes abruptly, and a 5' segment that "
-                      "straddles that kink cannot follow it: the largest errors sit there, "
-                      "not in the truncated zone itself. Inside |angle| <= "
-                      f"{m['central_field_deg']} deg the largest error is "
-                      f"{_f(m['calibrated_max_error_central_arcsec'])}\"."),
-            Paragraph("The same experiment with other detectors shows what limits the "
-                      "accuracy (errors in arcsec, whole field / untruncated field):"),
-            Table(("detector", "max error", "3 sigma random", "3 sigma all",
-                   "max, untruncated", f"max, |angle| <= {m['central_field_deg']} deg"),
-                  tuple((label, _f(v.max_error()), _f(3 * v.random_sigma(True)),
-                         _f(v.three_sigma()), _f(v.max_error(whole_field=False)),
-                         _f(v.max_error_within(m["central_field_deg"])))
-                        for label, v in r.variants)),
+            Paragraph(f"Calibration: the {m['n_positions']}-angle sweep, the mean of its "
+                      "realizations at each angle, a piecewise-linear table per regime (whole "
+                      "image; image truncated at the low or the high end), with a knot every "
+                      f"{e.segment_arcmin:g}' of stage angle on the whole-image table "
+                      f"({regimes} angles) and every {e.segment_arcmin / 2:g}' in the truncated "
+                      "zones, each knot on a calibration angle, so that the onset of "
+                      "truncation is a knot on both sides. Test: an independent noisy sweep at "
+                      f"the angles between ({len(e.test_angle_deg)} positions). Without "
+                      "calibration (lens model) the error reaches "
+                      f"{_f(m['uncalibrated_max_error_arcsec'])}\". The image is whole from "
+                      f"{_f(lo)} to {_f(hi)} deg. Errors in arcsec, for the paper's centroid, "
+                      "the preset's truncation-aware reduction and the template fit:"),
+            Table(("estimator", "max, whole field", "max, whole images",
+                   f"max, |angle| <= {m['central_field_deg']} deg", "3 sigma random",
+                   "3 sigma random, whole images", "worst at (deg)"), rows),
+            Image("error_by_estimator.png", "calibrated error over the whole field, by "
+                  "estimator"),
             Image("fig4_output_5arcmin.png", "output against angle over 5' (Fig. 4)"),
             Image("fig5_output_60arcsec.png", "output against angle over 60\" (Fig. 5)"),
             Image("error_vs_angle.png", "error against angle before and after calibration")]
 
 
-def _fixed(r) -> list:
-    f = r.fixed
-    rows = tuple((f"{100 * p:g} %", _f(a), _f(b), _f(c), _f(d)) for p, a, b, c, d in zip(
-        f.prnu_sigma, f.before_max_arcsec, f.before_rms_arcsec, f.after_max_arcsec,
-        f.after_rms_arcsec, strict=True))
-    return [Heading("Fixed error: pixel non-uniformity"),
-            Table(("PRNU", "max before (\")", "rms before (\")", "max after (\")",
-                   "rms after (\")"), rows),
-            Image("fixed_error.png", "error against PRNU, before and after calibration")]
-
-
-def _invariance(r, px) -> list:
-    inv = r.invariance
+def _beyond(r, m) -> list:
+    px = m["pixel_angle_arcsec"]
     rows = []
-    for name, (x, c, e) in (("intensity x", inv.intensity), ("gain e-/DN", inv.gain),
-                            ("threshold", inv.threshold)):
-        rows.append((name, ", ".join(_f(v) for v in x), _f(np.ptp(c) * px),
-                     _f(np.ptp(e) * px)))
-    return [Heading("Symmetric changes"),
-            Paragraph("How far the fixed-threshold centroid and the edge method move (peak to "
-                      "peak), on the rendered strip at 0.4 deg with uniform pixels (PRNU is an "
-                      "asymmetry of its own, see the fixed error). The centroid still moves "
-                      "where the image is not symmetric about a pixel: lens asymmetry and the "
-                      "S-curve's dependence on the threshold. With the threshold a fraction "
-                      "of the peak the centroid moves "
-                      f"{_f(inv.relative_threshold_intensity_shift_px * px)}\" over the same "
-                      "intensity range."),
-            Table(("change", "values", "centroid moves (\")", "edge moves (\")"),
+    for name in dict.fromkeys(p.name for p in r.efficiency):
+        pts = [p for p in r.efficiency if p.name == name]
+        rows.append((name, _f(np.mean([p.sigma_px for p in pts]) * px),
+                     _f(np.mean([p.crlb_px for p in pts]) * px),
+                     _f(np.mean([p.efficiency for p in pts])),
+                     ", ".join(_f(p.efficiency, 2) for p in pts)))
+    b = m["best_estimator"]
+    return [Heading("Beyond the paper: an estimator at the bound"),
+            Paragraph(f"Under the preset's physical noise (shot, read, quantisation) the "
+                      f"paper's centroid reaches an efficiency (bound / sigma)^2 of "
+                      f"{rows[0][3]}: its threshold throws away the image's skirts and "
+                      "weighs every pixel alike. `template` fits the known profile (a "
+                      "least-squares spline through the calibration sweep's noise-free "
+                      "strips) with the amplitude and offset free, weighted by the noise "
+                      "model's variance (iteratively reweighted least squares: the maximum "
+                      "likelihood estimate for Gaussian noise). Mean over the fixed angles, "
+                      f"{r.efficiency[0].realizations} realizations each:"),
+            Table(("estimator", "sigma (\")", "CRLB (\")", "efficiency", "per angle"),
                   tuple(rows)),
-            Image("invariance.png", "centroid and edge under symmetric changes")]
+            Paragraph(f"In the experiment the template fit's largest calibrated error is "
+                      f"{_f(b['calibrated_max_error_arcsec'])}\" over the whole field "
+                      f"({_verdict(b['calibrated_max_error_arcsec'], 2.0)}), "
+                      f"{_f(b['calibrated_max_error_untruncated_arcsec'])}\" on whole images, "
+                      f"{_f(b['noise_free_max_error_arcsec'])}\" without temporal noise; random "
+                      f"3 sigma {_f(b['calibrated_3sigma_arcsec'])}\"; over sensors a median "
+                      f"of {_f(b['sensor_monte_carlo']['max_error_p50_arcsec'])}\" and a 95th "
+                      f"percentile of {_f(b['sensor_monte_carlo']['max_error_p95_arcsec'])}\".")]
 
 
-def _asymmetry(r, px) -> list:
-    a = r.asymmetry
-    rows = [("background gradient " + _f(g), _f(s * px), "-") for g, s in zip(*a.gradient,
-                                                                              strict=True)]
-    rows += [("sunspot, " + _f(100 * f) + " % of the disc", _f(s * px), _f(rs * px))
-             for f, s, rs in zip(*a.sunspot, r.sunspot_rendered, strict=True)]
-    if len(a.truncation[1]):
-        rows.append(("truncation at the field's ends (max)",
-                     _f(np.nanmax(np.abs(a.truncation[1])) * px), "(rendered)"))
-    rows.append(("lens asymmetry: centroid at 0 % minus at 50 % threshold (range)",
-                 _f(np.ptp(a.lens[1]) * px), "(rendered)"))
-    return [Heading("Asymmetric images"),
-            Paragraph("Centroid shifts (arcsec, 10 % threshold) on the rendered strip at "
-                      "0.4 deg. The sunspot (fully dark, centred half a radius towards higher "
-                      "pixels) is drawn twice: as the closed-form projection of a dark disc "
-                      "subtracted from the rendered strip, and rendered by the solar disc "
-                      "emitter itself; the truncation and the lens's asymmetry come from "
-                      "the rendered sweep."),
-            Table(("case", "centroid shift (\")", "rendered (\")"), tuple(rows)),
-            Image("asymmetry.png", "truncation, stray-light gradient, sunspot, lens")]
-
-
-def _tolerances(r) -> list:
-    if not r.tolerances:
-        return []
-    angles = r.tolerances[0].angle_deg
-    rows = tuple((t.key.split(".")[-1], f"{t.step:g} {t.unit}",
-                  *(_f(v) for v in t.per_unit_arcsec), _f(np.abs(t.shift_arcsec).max()),
-                  _f(t.nonlinear_arcsec)) for t in r.tolerances)
-    return [Heading("Misalignment sensitivity"),
-            Paragraph("Each assembly error rendered at -step and +step with the same seed "
-                      "(the render noise cancels); the centroid's shift per unit, and what "
-                      "stays of the +step shift after a straight line in the angle (offset "
-                      "and scale, which a recalibration absorbs) is removed. An image that "
-                      "moves also moves along the threshold's S-curve; that is in the "
-                      "non-linear part too."),
-            Table(("misalignment", "step", *(f"\" per unit at {a:g} deg" for a in angles),
-                   "largest shift at +step (\")", "non-linear part at +step (\")"), rows)]
-
-
-def _solar(r) -> list:
-    s = r.solar
-    rows = tuple((label, _f(au, 6), _f(c), _f(w)) for label, au, c, w in zip(
-        s.label, s.au, s.max_central_arcsec, s.max_arcsec, strict=True))
-    change = 100 * max(abs(1 / au - 1) for au in s.au)
-    return [Heading("Solar distance"),
-            Paragraph("The calibration made at 1 AU, applied to noise-free sweeps at the "
-                      f"year's extremes (the disc up to {change:.1f} % larger or smaller): "
-                      "errors in arcsec. "
-                      "The centroid of a whole image ignores the symmetric change; the "
-                      "truncated centroid does not."),
-            Table(("distance", "AU", f"max error within +-{s.central_deg:g} deg",
-                   "max error, whole field"), rows)]
-
-
-def _band(r, px) -> list:
-    b = r.spectral
-    rows = [(f"centroid shift at {a:g} deg", _f(v * px)) for a, v in zip(
-        b.angle_deg, b.centroid_shift_px, strict=True)]
-    rows += [(f"S-curve peak to peak at {100 * t:g} %", f"{_f(m * px)} -> {_f(w * px)}")
-             for t, m, w in zip(b.thresholds, b.mono_pp_px, b.band_pp_px, strict=True)]
-    sp = r.scene.spectrum
-    return [Heading("Band against monochrome rendering"),
-            Paragraph(f"{sp.start_nm:g}-{sp.stop_nm:g} nm in {sp.samples} samples (N-BK7 "
-                      "dispersion, Neckel & Labs limb darkening per wavelength, a 5772 K "
-                      "blackbody Sun times a silicon CCD's quantum efficiency), the CCD "
-                      "focused at the reference wavelength, against the monochrome render "
-                      f"at {r.scene.sun.wavelength_nm:g} nm (arcsec)."),
-            Table(("quantity", "band minus monochrome / monochrome -> band (\")"),
-                  tuple(rows))]
-
-
-def _ghost(r, px) -> list:
-    angles = r.ghost[0][1].angle_deg
+def _readings(r, m) -> list:
     rows = []
-    for label, at10, at0 in r.ghost:
-        rows.append((label, "10 %", *(_f(v * px) for v in at10.centroid_shift_px)))
-        rows.append((label, "none", *(_f(v * px) for v in at0.centroid_shift_px)))
-    st = r.scene.stray
-    return [Heading("Stray light, rendered"),
-            Paragraph("Each path is a sequence of face events, Fresnel-weighted (or weighted "
-                      "by a diffuse BSDF's albedo), binned with the image; the table gives "
-                      "how far each moves the centroid (arcsec) against the same render "
-                      "without it, with a 10 % threshold and with none. The CCD reflects "
-                      f"{st.ccd_reflectance:g} specularly. Faint, broad light (the ghosts "
-                      "that crossed a focus again, the housing's scatter) moves the "
-                      "unthresholded centroid towards the axis and vanishes under the "
-                      "threshold; the window's ghosts, displaced but nearly focused, pass "
-                      "it. The Earth is the rendered variant of the gradient case: a "
-                      "Lambertian disc of radiance albedo x E_sun / pi whose limb lies "
-                      "inside the field; outside it, it sends no direct light to the array."),
-            Table(("stray light", "threshold", *(f"{a:g} deg" for a in angles)),
-                  tuple(rows))]
+    for res in r.readings:
+        d = res.scene.detector
+        preset, best = res.experiments
+        rows.append((res.label, f"{d.exposure_time_ms:.3g}",
+                     f"{100 * res.threshold_fraction:g} %", _f(preset.max_error()),
+                     _f(preset.max_error(whole_field=False)), _f(3 * preset.random_sigma(True)),
+                     _f(best.max_error()), _f(3 * best.random_sigma(True))))
+    return [Heading("Readings of the paper's figures"),
+            Paragraph("The experiment again (same renders, same noise seeds) with the other "
+                      "readings of delta and of the PRNU, and without temporal noise, to "
+                      "separate what limits the accuracy. A new delta reading moves the "
+                      "exposure so the peak SNR follows it. Errors in arcsec, "
+                      f"`{r.preset_estimator}` and `{r.best_estimator}`:"),
+            Table(("reading", "exposure (ms)", "threshold", "max, whole field",
+                   "max, whole images",
+                   "3 sigma random", f"{r.best_estimator}: max, whole field",
+                   f"{r.best_estimator}: 3 sigma random"), tuple(rows))]
 
 
-def _coupling(r) -> list:
-    c = r.coupling
-    rows = []
-    for label, name in (("reading moves with the other angle", "shift"),
-                        ("error after the 1-D calibration", "error_1d"),
-                        ("error after the 2-D calibration", "error_2d")):
-        rows.append((label, *(_f(c.worst(f"{name}_{ax}", w)) for w in (None, 0.9)
-                              for ax in ("x", "y"))))
-    n = len(c.stage_deg)
-    return [Heading("Two axes: cross-axis coupling"),
-            Paragraph(f"Both channels over a {n} x {n} stage grid (projected-angle stage). "
-                      "Worst values in arcsec; the 2-D (piecewise-bilinear) calibration is "
-                      "fitted on a checkerboard half of the grid and scored on the other "
-                      "half."),
-            Table(("", "x", "y", "x, within 0.9 deg", "y, within 0.9 deg"), tuple(rows)),
-            Image("coupling.png", "coupling and the errors after 1-D and 2-D calibration")]
+def _monte_carlo(r, m) -> list:
+    rows = tuple((mc.estimator, str(len(mc.sensor_seeds)),
+                  _f(mc.percentile("max_error_arcsec", 50)),
+                  _f(mc.percentile("max_error_arcsec", 95)),
+                  _f(float(np.max(mc.max_error_arcsec))),
+                  _f(mc.percentile("max_error_untruncated_arcsec", 50)),
+                  _f(mc.percentile("three_sigma_arcsec", 50)),
+                  _f(mc.percentile("three_sigma_arcsec", 95))) for mc in r.monte_carlo)
+    return [Heading("Distributions over sensors"),
+            Paragraph("The experiment on independent sensors: each its own PRNU and dark "
+                      "signal maps (sensor seeds from SeedSequence), its own temporal noise, "
+                      "the same renders. Errors in arcsec:"),
+            Table(("estimator", "sensors", "max error p50", "max error p95", "worst sensor",
+                   "max, whole images p50", "3 sigma p50", "3 sigma p95"), rows),
+            Image("sensor_monte_carlo.png", "calibrated max error and random 3 sigma over "
+                  "sensors")]

@@ -1,17 +1,16 @@
 """Misalignment sensitivity: how far the centroid moves per unit of each assembly error.
 
-The renderer is passed in as a function, so this module stays free of Mitsuba.
+The renders are passed in (the caller renders :func:`perturbed`'s scenes), so this module
+stays free of Mitsuba.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from centroid.estimators import threshold_centroid
-from scenes.load import replace
 from scenes.schema import Scene
 
 #: Each misalignment key, the step used for the symmetric difference, and its unit.
@@ -49,27 +48,36 @@ class Sensitivity:
     nonlinear_arcsec: float
 
 
-def sensitivities(scene: Scene, render: Callable[[Scene, np.ndarray], np.ndarray],
-                  angles_deg=(-0.8, -0.4, 0.0, 0.4, 0.8), *, threshold_fraction: float = 0.1,
-                  perturbations=PERTURBATIONS) -> tuple[Sensitivity, ...]:
-    """Render each misalignment at -step and +step and difference the centroids.
+def perturbed(perturbations=PERTURBATIONS) -> tuple[tuple[str, dict], ...]:
+    """The renders the sensitivities need: (label, scene updates), the nominal first."""
+    out = [("nominal", {})]
+    for key, step, _unit in perturbations:
+        name = key.split(".")[-1]
+        out += [(f"{name}+", {key: step}), (f"{name}-", {key: -step})]
+    return tuple(out)
 
-    ``render(scene, angles_rad)`` returns noise-free strips; it should use the same seed
-    for every scene, so that the render noise cancels in the differences.
+
+def sensitivities(scene: Scene, strips: dict[str, np.ndarray], angles_deg, *,
+                  threshold_fraction: float = 0.1,
+                  perturbations=PERTURBATIONS) -> tuple[Sensitivity, ...]:
+    """Difference the centroids of each misalignment rendered at -step and +step.
+
+    ``strips`` maps each label of :func:`perturbed` to noise-free strips at ``angles_deg``,
+    all rendered with the same seed, so that the render noise cancels in the differences.
     """
     angles = np.deg2rad(np.asarray(angles_deg, dtype=float))
     px = scene.pixel_angle_arcsec
 
-    def centroid(sc):
-        return threshold_centroid(render(sc, angles), threshold_fraction=threshold_fraction) \
+    def centroid(label):
+        return threshold_centroid(strips[label], threshold_fraction=threshold_fraction) \
             .position_px
 
-    nominal = centroid(scene)
+    nominal = centroid("nominal")
     t = np.tan(angles)
     out = []
     for key, step, unit in perturbations:
-        plus = centroid(replace(scene, {key: step}))
-        minus = centroid(replace(scene, {key: -step}))
+        name = key.split(".")[-1]
+        plus, minus = centroid(f"{name}+"), centroid(f"{name}-")
         per_unit = (plus - minus) / (2 * step) * px
         shift = (plus - nominal) * px
         fit = np.polyval(np.polyfit(t, shift, 1), t) if len(t) > 2 else shift

@@ -224,7 +224,8 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     exp = experiment.paper_experiment(cal_dn, cal_flags, ps.cal_angle_rad, test_dn, test_flags,
                                       ps.test_angle_rad, scene, spec=spec,
                                       segment_arcmin=st.segment_arcmin,
-                                      keep_truncated=spec.name not in EDGE_ESTIMATORS) \
+                                      field="untruncated" if spec.name in EDGE_ESTIMATORS
+                                      else "whole") \
         if _calibratable(cal_dn, cal_flags, spec) else None
     sigma_px, crlb_px = mean(paper, "sigma_px"), mean(paper, "crlb_px")
     budget_px = mean(phys, "exact_px") if physical else mean(paper, "a6_px")

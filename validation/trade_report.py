@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from validation.plots import save_figure
 from validation.report import Heading, Image, Paragraph, Table, to_html, to_markdown
-from validation.summary import PAPER
+from validation.summary import PAPER_ROWS
 
 #: The figures plotted against each varied parameter: (key, label).
 PLOTTED = (
@@ -120,7 +120,7 @@ def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcse
         if base:
             ax.plot(fov[base], err[base], "*", markersize=16, mec="k",
                     label=f"{fid}: the paper's design (base scene)")
-    ax.plot([PAPER["fov_deg"]], [PAPER["calibrated_max_arcsec"]], "kx", markersize=10,
+    ax.plot([float(PAPER_ROWS["fov"][0])], [PAPER_ROWS["max_error"][2]], "kx", markersize=10,
             label="the paper's claim (2.4 deg, < 2\")")
     ax.set_xlabel("field of view [deg]")
     ax.set_ylabel(f"{error_key} [arcsec]")

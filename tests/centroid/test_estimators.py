@@ -10,10 +10,10 @@ from centroid.estimators import (
     SATURATED,
     TRUNCATED,
     edge_position,
-    template_from_strips,
     threshold_centroid,
 )
 from centroid.registry import NAMES, EstimatorSpec, Reference, estimate
+from centroid.template import template_from_strips
 from validation.profile import projected_disc
 
 N = 150
@@ -31,13 +31,14 @@ def profile(centre, scale=1.0, background=0.0):
 @pytest.fixture(scope="module")
 def reference():
     centres = np.linspace(40, 110, 701)
-    t = template_from_strips(np.stack([profile(c) for c in centres]), centres, step_px=0.01)
+    t = template_from_strips(np.stack([profile(c) for c in centres]), centres)
     return Reference(t, profile(74.5), 74.5)
 
 
 #: Documented tolerance (px) of each estimator's shift equivariance on this profile.
-TOLERANCE = {"centroid": 0.05, "edge": 1.0, "edge_midpoint": 1.0, "windowed": 0.01,
-             "parabola": 0.05, "gaussian": 0.1, "template": 0.01, "phase": 0.02}
+TOLERANCE = {"centroid": 0.05, "truncation_aware": 0.05, "edge": 1.0, "edge_midpoint": 1.0,
+             "windowed": 0.01, "parabola": 0.05, "gaussian": 0.1, "template": 0.01,
+             "phase": 0.02}
 
 
 @settings(max_examples=25, deadline=None)

@@ -8,10 +8,14 @@ from detector.model import (
     ADC_LOW,
     FULL_WELL,
     conversion,
+    delta_sigma,
     electrons_per_irradiance,
+    exposure_for_snr_ms,
     fixed_pattern,
-    noise_sigma_dn,
+    peak_snr,
+    prnu_sigma,
     signal_dn,
+    signal_for_snr_e,
 )
 from detector.noise import FRAME_BLOCK, expose_block
 from detector.ptc import flat_field_pairs, photon_transfer
@@ -30,7 +34,8 @@ def _flat(scene, electrons):
 
 
 def test_prnu_map_has_unit_mean_and_the_asked_sigma(preset):
-    det = replace(preset, {"detector.prnu_sigma": 0.1})
+    det = replace(preset, {"detector.prnu_fraction": 0.1,
+                             "detector.prnu_reading": "sigma"})
     prnu = fixed_pattern(det.detector, 20000).prnu
     n = prnu.size
     assert abs(prnu.mean() - 1.0) < 3 * 0.1 / np.sqrt(n)
@@ -41,18 +46,43 @@ def test_prnu_map_has_unit_mean_and_the_asked_sigma(preset):
     assert abs(np.corrcoef(prnu, other)[0, 1]) < 0.05
 
 
-def test_the_preset_reproduces_the_papers_delta(preset):
-    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0})
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
-    # the preset's render peak, ~19.8 W m^-2 nm^-1 (the closed form on the axis)
-    signal = signal_dn(np.array([[19.8]], np.float32), conv)
-    delta = noise_sigma_dn(signal, conv) / signal
-    assert delta[0, 0] == pytest.approx(0.01, rel=0.05)
+def test_the_preset_puts_the_papers_delta_reading_in_its_peak_pixel(preset):
+    """delta = 1/100 as a 3-sigma maximum: an rms of 1/300, an SNR of 300 at the peak."""
+    scene = replace(preset, {"detector.prnu_fraction": 0.0, "detector.dark_current_e_per_s": 0.0})
+    det = scene.detector
+    # the preset's render peak on the axis, ~19.8 W m^-2 nm^-1 (tests/render checks the
+    # exposure against a render)
+    peak_e = electrons_per_irradiance(det, scene.ccd, scene.sun.wavelength_nm) * 19.8
+    assert delta_sigma(det) == pytest.approx(1 / 300)
+    assert peak_snr(det, peak_e) == pytest.approx(300, rel=0.01)
+    assert signal_for_snr_e(det, 300) == pytest.approx(peak_e, rel=0.02)
+    assert peak_e < 0.25 * det.full_well_e          # far from the well
+    ms = exposure_for_snr_ms(det, scene.ccd, scene.sun.wavelength_nm, 19.8, 100)
+    short = replace(scene, {"detector.exposure_time_ms": ms}).detector
+    k = electrons_per_irradiance(short, scene.ccd, scene.sun.wavelength_nm)
+    assert peak_snr(short, k * 19.8) == pytest.approx(100, rel=1e-9)
+
+
+@pytest.mark.parametrize(("reading", "statistic"), [
+    ("max_deviation", lambda m: np.abs(m - m.mean(1, keepdims=True)).max(1) / m.mean(1)),
+    ("peak_to_peak", lambda m: np.ptp(m, axis=1) / m.mean(1))])
+def test_a_datasheet_prnu_is_the_median_sensors_figure(preset, reading, statistic):
+    """Over many sensors of 150 pixels, the median max deviation (or range) is the figure."""
+    det = replace(preset, {"detector.prnu_reading": reading}).detector
+    sigma = prnu_sigma(det, 150)
+    assert sigma == pytest.approx(0.1 / {"max_deviation": 2.833, "peak_to_peak": 5.25}[reading],
+                                  rel=0.01)
+    maps = np.stack([fixed_pattern(replace(preset, {"detector.prnu_reading": reading,
+                                                    "detector.sensor_seed": s}).detector,
+                                   150).prnu for s in range(400)])
+    # the median of 400 sensors' figure: within ~3 % (its spread is ~10 %, / sqrt(400) x 1.25)
+    assert np.median(statistic(maps)) == pytest.approx(0.10, rel=0.03)
+    assert prnu_sigma(replace(preset, {"detector.prnu_reading": "sigma"}).detector, 150) == 0.1
 
 
 @pytest.mark.parametrize("electrons", [200.0, 3000.0, 15000.0])
 def test_mean_and_variance_match_shot_read_and_quantisation(preset, electrons):
-    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0})
+    scene = replace(preset, {"detector.prnu_fraction": 0.0, "detector.dark_current_e_per_s": 0.0})
     det = scene.detector
     conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
     dn, flags = expose_block(_flat(scene, electrons), conv, noise_seed=5, block=0,
@@ -68,14 +98,14 @@ def test_mean_and_variance_match_shot_read_and_quantisation(preset, electrons):
 
 
 def test_poisson_mode_has_the_same_moments(preset):
-    scene = replace(preset, {"detector.prnu_sigma": 0.0, "detector.dark_current_e_per_s": 0.0,
+    scene = replace(preset, {"detector.prnu_fraction": 0.0, "detector.dark_current_e_per_s": 0.0,
                              "detector.shot_noise": "poisson"})
     det = scene.detector
     conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
     dn, _ = expose_block(_flat(scene, 500.0), conv, noise_seed=1, block=0, realizations=400)
     x = dn.astype(float).ravel()
     var = (500.0 + det.read_noise_e**2) / det.gain_e_per_dn**2 + 1 / 12
-    assert abs(x.mean() - det.bias_dn - 100.0) < 4 * np.sqrt(var / x.size)
+    assert abs(x.mean() - det.bias_dn - 500.0 / det.gain_e_per_dn) < 4 * np.sqrt(var / x.size)
     assert x.var(ddof=1) == pytest.approx(var, abs=4 * var * np.sqrt(2 / x.size))
 
 
@@ -94,7 +124,7 @@ def test_paper_noise_is_white_with_sigma_delta_of_the_peak(preset):
 
 
 def test_full_well_and_adc_clip_and_flag_without_wrapping(preset):
-    scene = replace(preset, {"detector.prnu_sigma": 0.0})
+    scene = replace(preset, {"detector.prnu_fraction": 0.0})
     conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
     dn, flags = expose_block(_flat(scene, 1e6), conv, noise_seed=0, block=0, realizations=3)
     assert (flags & FULL_WELL).all()

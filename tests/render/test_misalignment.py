@@ -6,7 +6,7 @@ import pytest
 from render.tracer import StripTracer
 from scenes.load import load_scene, replace
 from validation.profile import centroid_px
-from validation.tolerances import sensitivities
+from validation.tolerances import perturbed, sensitivities
 
 ANGLES = np.deg2rad([-0.8, 0.0, 0.6])
 
@@ -60,10 +60,10 @@ def test_ccd_tilt_follows_the_plane_geometry(preset, nominal):
 
 
 def test_sensitivity_study_reports_every_misalignment(preset):
-    def render(scene, angles):
-        return StripTracer(scene, spp=64).render(angles, np.arange(len(angles)))
-
-    out = sensitivities(preset, render, angles_deg=(-0.5, 0.0, 0.5))
+    angles = np.deg2rad([-0.5, 0.0, 0.5])
+    strips = {label: StripTracer(replace(preset, updates), spp=64).render(angles, np.arange(3))
+              for label, updates in perturbed()}
+    out = sensitivities(preset, strips, angles_deg=(-0.5, 0.0, 0.5))
     by_key = {s.key: s for s in out}
     decentre = by_key["misalignment.lens_decentre_um"].per_unit_arcsec
     # 1 um of decentre moves the image 1 um = 1/27 px

@@ -36,11 +36,11 @@ def test_expose_writes_dn_frames_and_updates_the_manifest(rendered):
     assert dn.shape == (n, 3, 150) and flags.shape == (n, 3, 150)
     info = manifest["exposure"]
     assert info["realizations"] == 3 and info["noise_seed"] == 9
-    assert info["detector"]["prnu_sigma"] == 0.1 and info["detector"]["sensor_seed"] == 1987
+    assert info["detector"]["prnu_fraction"] == 0.1 and info["detector"]["sensor_seed"] == 1987
     assert dn.max() <= 4095 and dn.min() >= 0
     # the band is where the irradiance is: DN well above bias there
     frames_mid = np.asarray(dn[n // 2, 0])
-    assert frames_mid.max() > 2000 and np.median(frames_mid) < 100
+    assert frames_mid.max() > 500 and np.median(frames_mid) < 100   # peak ~800 DN above bias
 
 
 def test_expose_is_reproducible_and_worker_independent(rendered):
@@ -55,7 +55,7 @@ def test_expose_is_reproducible_and_worker_independent(rendered):
 
 def test_streamed_frames_equal_the_in_memory_detector_and_flags_survive(rendered, tmp_path):
     det = tmp_path / "det.toml"
-    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the band's peak (~1e4 e-) saturates
+    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the band's peak (~1e5 e-) saturates
     assert _expose(rendered, "--detector", str(det), "--seed", "6",
                    "--realizations", "3").exit_code == 0
     manifest, dn, flags = load_exposed(rendered)

@@ -31,8 +31,9 @@ def test_noise_free_calibration_makes_the_error_small(run, tmp_path):
     result = runner.invoke(app, ["calibrate", str(run), "--out", str(cal)])
     assert result.exit_code == 0, result.output
     data = json.loads(cal.read_text())
-    assert data["kind"] == "piecewise_linear" and data["meta"]["source"] == "irradiance"
-    assert data["meta"]["estimator"]["name"] == "centroid"
+    assert data["tables"]["whole"]["kind"] == "piecewise_linear"
+    assert data["meta"]["source"] == "irradiance" and data["field"] == "whole"
+    assert data["reduction"]["estimator"]["name"] == "centroid"
 
     out = tmp_path / "angles.csv"
     result = runner.invoke(app, ["reduce", str(run), "--cal", str(cal), "--out", str(out)])
@@ -93,7 +94,7 @@ def test_reduce_in_small_pieces_writes_the_same_file(run, tmp_path, monkeypatch)
 
 def _small_well(tmp_path):
     det = tmp_path / "det.toml"
-    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the peak (~1e4 e-) saturates
+    det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the peak (~1e5 e-) saturates
     return det
 
 
@@ -166,3 +167,43 @@ def test_csv_lines_format_every_column_and_leave_nan_empty():
                      "1,0,-0.25,-900.000000,-900.500000,-0.500000,60.125000,0\n",
                      "1,1,-0.25,-900.000000,-899.250000,0.750000,60.000000,2\n"]
     assert _csv_lines(1, 2, 2, deg, truth, measured, err, pos, flag) == lines[2:]
+
+
+def test_calibrate_and_reduce_give_the_reports_numbers_on_the_same_data(tmp_path):
+    """The CLI's reduction and the report's (validation.experiment) are one reduction."""
+    from centroid.registry import EstimatorSpec
+    from scenes.load import load_scene
+    from sunstrip.expose_job import load_exposed
+    from sunstrip.render_job import load_dataset
+    from validation.experiment import paper_experiment, reference_from_frames
+
+    cal_run, test_run = tmp_path / "cal", tmp_path / "test"
+    for out, angles, seed in ((cal_run, "-1.2:1.2:241", "0"), (test_run, "-1.19:1.19:239",
+                                                                "1")):
+        assert runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "16",
+                                   "--angles-deg", angles, "--seed", seed]).exit_code == 0
+        assert runner.invoke(app, ["expose", str(out), "--realizations", "2", "--seed",
+                                   seed]).exit_code == 0
+    cal = tmp_path / "cal.json"
+    result = runner.invoke(app, ["calibrate", str(cal_run), "--out", str(cal), "--estimator",
+                                 "truncation_aware"])
+    assert result.exit_code == 0, result.output
+    csv_path = tmp_path / "angles.csv"
+    result = runner.invoke(app, ["reduce", str(test_run), "--cal", str(cal), "--out",
+                                 str(csv_path)])
+    assert result.exit_code == 0, result.output
+    cli_err = np.array([float(r["error_arcsec"] or "nan") for r in _rows(csv_path)])
+
+    manifest, cal_dn, cal_flags = load_exposed(cal_run)
+    test_manifest, test_dn, test_flags = load_exposed(test_run)
+    _, frames = load_dataset(cal_run)
+    exp = paper_experiment(np.asarray(cal_dn), cal_flags,
+                           np.deg2rad(manifest["stage_angle_deg"]), np.asarray(test_dn),
+                           test_flags, np.deg2rad(test_manifest["stage_angle_deg"]),
+                           load_scene("feng1987"), spec=EstimatorSpec(name="truncation_aware"),
+                           reference=reference_from_frames(frames))
+    report_err = exp.calibrated_arcsec.ravel()
+    assert np.array_equal(np.isnan(cli_err), np.isnan(report_err))
+    np.testing.assert_allclose(cli_err, report_err, rtol=0, atol=2e-6)   # the CSV's 6 digits
+    assert f"{exp.max_error():.3f}\" max" in " ".join(result.output.split())
+    assert exp.truncated.any() and np.isfinite(report_err[exp.truncated.ravel()]).all()

@@ -6,7 +6,7 @@ from html import escape as html_escape
 import pytest
 from typer.testing import CliRunner
 
-import sunstrip.reproduce_job as job
+import sunstrip.reproduce_plan as job_plan
 from sunstrip.cli import app
 
 runner = CliRunner()
@@ -14,10 +14,16 @@ runner = CliRunner()
 KEYS = {"pixel_angle_arcsec", "fov_deg", "n_positions", "pixels_covered", "normalized_area",
         "edge_max_error_arcsec", "centroid_sigma_arcsec", "predicted_delta_arcsec",
         "crlb_sigma_arcsec", "s_curve_pp_arcsec", "uncalibrated_max_error_arcsec",
-        "calibrated_max_error_arcsec", "calibrated_3sigma_arcsec", "subdivision", "table"}
+        "calibrated_max_error_arcsec", "calibrated_3sigma_arcsec", "subdivision",
+        "field_half_deg", "noise_free_max_error_arcsec", "calibrated_max_error_untruncated_arcsec"}
+NESTED = {"sensor_monte_carlo": {"sensors", "max_error_p50_arcsec", "max_error_p95_arcsec",
+                                 "three_sigma_p50_arcsec"},
+          "best_estimator": {"name", "sigma_arcsec", "crlb_arcsec", "efficiency"},
+          "readings": {"delta", "prnu", "full_well_e"}}
 FIGURES = ("fig4_output_5arcmin.png", "fig5_output_60arcsec.png", "error_vs_angle.png",
-           "s_curve.png", "sigma_vs_delta.png", "efficiency.png", "fixed_error.png",
-           "invariance.png", "asymmetry.png")
+           "error_by_estimator.png", "sensor_monte_carlo.png", "s_curve.png",
+           "sigma_vs_delta.png", "efficiency.png", "fixed_error.png", "invariance.png",
+           "asymmetry.png")
 
 
 @pytest.fixture(scope="module")
@@ -31,16 +37,27 @@ def report(tmp_path_factory):
 def test_summary_has_the_keys_and_the_table(report):
     s = json.loads((report / "summary.json").read_text())
     assert KEYS <= set(s)
-    assert all(isinstance(s[k], int | float) for k in KEYS - {"table"})
+    assert all(isinstance(s[k], int | float) for k in KEYS)
+    for key, inner in NESTED.items():
+        assert inner <= set(s[key]), key
     assert s["n_positions"] >= 900 and s["pixel_angle_arcsec"] == pytest.approx(57.75, abs=0.01)
+    assert s["field_half_deg"] == pytest.approx(1.2, abs=0.01)        # the whole field
+    assert s["sensor_monte_carlo"]["sensors"] >= 8
+    assert s["readings"] == s["readings"] | {"delta": "three_sigma", "prnu": "max_deviation"}
+    assert s["readings"]["peak_snr"] == pytest.approx(300, rel=0.02)
     for row in s["table"]:
-        assert set(row) == {"quantity", "paper", "simulated", "analytic", "tolerance", "pass"}
+        assert set(row) == {"quantity", "paper", "simulated", "paper_tolerance", "vs_paper",
+                            "analytic", "analytic_tolerance", "vs_analytic"}
     rows = {r["quantity"]: r for r in s["table"]}
-    a6 = rows["random sigma, delta = 1/100 read as 1 sigma (arcsec)"]
-    assert a6["pass"] and abs(a6["simulated"] / a6["analytic"] - 1) <= 0.1
+    a6 = rows["random sigma, white noise delta = 1/100 as 1 sigma (arcsec; A6)"]
+    assert a6["vs_analytic"] and abs(a6["simulated"] / a6["analytic"] - 1) <= 0.1
     edge = rows["edge method: max error after calibration (arcsec)"]
     assert 0.4 * 57.75 <= edge["simulated"] <= 0.75 * 57.75      # about +-0.5 px
     assert s["crlb_sigma_arcsec"] <= s["centroid_sigma_arcsec"]
+    # the near-bound estimator (the issue's target; the statistics: 500 realizations x 5)
+    assert s["best_estimator"]["efficiency"] >= 0.9
+    # truncation-aware estimation beats the paper's centroid over the whole field
+    assert s["calibrated_max_error_arcsec"] < s["paper_algorithm"]["calibrated_max_error_arcsec"]
 
 
 def test_report_in_markdown_and_html_with_the_same_table(report):
@@ -55,12 +72,36 @@ def test_report_in_markdown_and_html_with_the_same_table(report):
 
 
 def test_second_run_reads_the_renders_from_the_cache(report, monkeypatch):
+    import render.tracer
+    import sunstrip.reproduce_plan as plan
+
     def no_render(*args, **kwargs):
         raise AssertionError("rendered again")
 
-    monkeypatch.setattr(job, "run_render", no_render)
+    def no_tracer(self, *args, **kwargs):
+        raise AssertionError("a tracer was built on a warm cache")
+
+    monkeypatch.setattr(plan, "run_render", no_render)
+    monkeypatch.setattr(render.tracer.StripTracer, "__init__", no_tracer)
     result = runner.invoke(app, ["reproduce", "--quick", "--out", str(report)])
     assert result.exit_code == 0, result.output
+    title = (report / "report.md").read_text().splitlines()[0]
+    first = json.loads((report / "summary.json").read_text())
+    # the title gives the compute time of the numbers (the renders' own time included)
+    assert first["timing"]["cached"] == first["timing"]["renders"]
+    assert f"{first['wall_time_s']:.0f} s" in title
+
+
+def test_the_plan_renders_every_request_once_and_counts_the_progress(tmp_path):
+    from scenes.load import config_hash, load_scene
+
+    scene = load_scene("feng1987")
+    requests = plan_requests = job_plan.render_requests(scene, job_plan.QUICK)
+    labels = [r.label for r in requests]
+    assert len(set(labels)) == len(labels) and labels[0] == "calibration"
+    assert sum(label.startswith("misalign-") for label in labels) == 11
+    hashes = [config_hash(r.scene(scene, job_plan.QUICK)) for r in plan_requests]
+    assert len(set(hashes)) == len(hashes)            # no render done twice
 
 
 def test_unknown_preset_is_one_line(tmp_path):

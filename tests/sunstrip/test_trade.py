@@ -132,7 +132,7 @@ def test_an_interrupted_study_resumes_without_recomputing(studies, tmp_path):
 
 @pytest.mark.parametrize(("body", "needle"), [
     ('[vary]\n"ccd.pitch_mm" = [27.0]', "unknown key"),
-    ('[vary]\n"detector.prnu_sigma" = [0.1, 0.7]', "prnu_sigma"),
+    ('[vary]\n"detector.prnu_fraction" = [0.1, 0.7]', "prnu_fraction"),
     ('[vary]\n"ccd.pitch_um" = []', "empty"),
     ('combine = "zip"\n[vary]\n"ccd.pitch_um" = [20.0, 27.0]\n"ccd.n_pixels" = [150]',
      "equal length"),

@@ -57,12 +57,12 @@ def test_prnu_error_grows_and_calibration_shrinks_it(scene):
     x = (scene.ccd.n_pixels - 1) / 2 + scene.lens.focal_length_mm * np.tan(angles) / 0.027
     irr = np.stack([_strip(scene, c) for c in x])
     f = cases.fixed_error(irr, angles, scene, prnu=(0.0, 0.1))
-    assert f.after_max_arcsec[0] < 1.0 < f.after_max_arcsec[1]
+    assert f.after_max_arcsec[1] > 2 * f.after_max_arcsec[0]
     assert f.after_rms_arcsec[1] < f.before_rms_arcsec[1] / 3
 
 
 def test_symmetric_changes_move_the_edge_not_the_centroid(scene):
-    flat = replace(scene, {"detector.prnu_sigma": 0.0, "detector.dark_nonuniformity_sigma": 0.0})
+    flat = replace(scene, {"detector.prnu_fraction": 0.0, "detector.dark_nonuniformity_sigma": 0.0})
     inv = cases.invariance(_strip(scene, 74.5), flat)   # a symmetric image, uniform pixels
     assert np.abs(inv.intensity[1]).max() < 1e-9 and np.ptp(inv.intensity[2]) >= 1
     assert np.abs(inv.threshold[1]).max() < 1e-9 and np.ptp(inv.threshold[2]) >= 1

@@ -4,9 +4,11 @@ effects, each against what it must give."""
 import numpy as np
 import pytest
 
+from centroid.registry import EstimatorSpec
 from render.sun import disc_model
 from scenes.load import load_scene
 from validation import cases, effects
+from validation.experiment import build_reduction, peaks_above, reference_from_frames
 from validation.profile import ideal_lens_strip
 
 ARCSEC = np.deg2rad(1 / 3600)
@@ -31,19 +33,31 @@ def sweep():
     return angle, strips
 
 
+def _reduction(name, strips, scene):
+    spec = EstimatorSpec(name=name)
+    ref = reference_from_frames(strips) if name != "centroid" else None
+    return build_reduction(spec, peaks_above(strips, 0.0), scene, bias_dn=0.0, reference=ref,
+                           weighted=False)
+
+
 def test_the_same_distance_scores_the_calibration_residual_only(sweep):
     angle, strips = sweep
+    scene = load_scene()
     at_1au = strips()
-    # a larger disc (perihelion: +1.7 %) and the same disc
-    result = effects.solar_distance(at_1au, angle, [("1 AU", 1.0, at_1au, angle),
-                                                     ("perihelion", 0.983, strips(1.017), angle)])
+    others = [("1 AU", 1.0, at_1au, angle), ("perihelion", 0.983, strips(1.017), angle)]
+    result = effects.solar_distance(at_1au, angle, others, scene,
+                                    _reduction("centroid", at_1au, scene))
     assert result.label == ("1 AU", "perihelion") and result.au == (1.0, 0.983)
+    assert result.estimator == "centroid"
     # inside +-0.8 deg: the 5' segments' residual of a noise-free sweep, at either size
     # (a symmetric change of the image does not move the centroid, to first order)
     assert (result.max_central_arcsec < 2.0).all()
-    # over the whole field the truncated centroid depends on how much disc is left:
-    # the calibration's own kink error (15") grows where the disc is larger
+    # over the whole field the truncated centroid depends on how much disc is left
     assert result.max_arcsec[1] > result.max_arcsec[0] + 5.0
+    # a template fit told the disc's size follows it into the truncated zone
+    aware = effects.solar_distance(at_1au, angle, others, scene,
+                                   _reduction("truncation_aware", at_1au, scene))
+    assert aware.max_arcsec[1] < 0.2 * result.max_arcsec[1]
 
 
 def test_an_identical_band_render_moves_nothing(sweep):

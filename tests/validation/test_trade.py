@@ -89,7 +89,7 @@ def test_shipped_studies_plan(name):
     ('[vary]\n"estimator.colour" = ["red"]', "vary.estimator.colour: unknown key"),
     ('[vary]\n"ccd" = [1]', "vary.ccd: a section"),
     ('[vary]\n"render.spp" = [4]', "vary.render.spp: cannot be varied"),
-    ('[vary]\n"detector.prnu_sigma" = [0.1, 0.9]', "detector.prnu_sigma"),
+    ('[vary]\n"detector.prnu_fraction" = [0.1, 0.9]', "detector.prnu_fraction"),
     ('[vary]\n"estimator.threshold_fraction" = [0.1, 1.5]', "threshold_fraction: 1.5"),
     ('[vary]\n"estimator.name" = ["template"]', "needs a noise-free reference"),
     ('[vary]\n"ccd.pitch_um" = []', "vary.ccd.pitch_um: empty list"),
@@ -108,8 +108,8 @@ def test_bad_studies_are_refused_with_one_line(tmp_path, text, needle):
 
 
 def test_out_of_range_names_the_key_and_the_value(tmp_path):
-    with pytest.raises(StudyError, match=r"point 2 of 2.*prnu_sigma.*0\.9"):
-        plan_study(_study(tmp_path, '[vary]\n"detector.prnu_sigma" = [0.1, 0.9]'))
+    with pytest.raises(StudyError, match=r"point 2 of 2.*prnu_fraction.*0\.9"):
+        plan_study(_study(tmp_path, '[vary]\n"detector.prnu_fraction" = [0.1, 0.9]'))
 
 
 def test_point_hash_follows_everything_that_changes_the_figures(tmp_path):
