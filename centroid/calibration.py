@@ -216,14 +216,18 @@ class Calibration2D:
                 "meta": self.meta}
 
 
-def _knots(x: np.ndarray, y: np.ndarray, segment_rad: float) -> np.ndarray:
-    scale = abs(np.polyfit(x, y, 1)[0])
-    step = segment_rad / scale
-    n_seg = max(1, int(np.ceil((x.max() - x.min()) / step - 1e-9)))
-    return np.linspace(x.min(), x.min() + n_seg * step, n_seg + 1)
+def _grid_knots(position: np.ndarray, angle: np.ndarray, segment_rad: float) -> np.ndarray:
+    """Knots (pixels) at the mean position of the calibration angles picked by
+    :func:`stage_knot_indices` (the angles repeat over the other axis of a grid)."""
+    angles, inverse = np.unique(angle, return_inverse=True)
+    mean = np.bincount(inverse, position) / np.bincount(inverse)
+    knots = mean[stage_knot_indices(angles, segment_rad)]
+    if np.any(np.diff(knots) <= 0):
+        raise ValueError("calibration: the mean position does not grow with the angle")
+    return knots
 
 
-def fit_calibration_2d(x_px, y_px, angle_rad, *, along: str = "x",
+def fit_calibration_2d(x_px, y_px, angle_rad, cross_angle_rad, *, along: str = "x",
                        segment_rad: float = 5 * ARCMIN, cross_segment_rad: float = 20 * ARCMIN,
                        meta: dict | None = None) -> Calibration2D:
     """Least-squares piecewise-bilinear calibration of one angle over both positions.
@@ -232,19 +236,21 @@ def fit_calibration_2d(x_px, y_px, angle_rad, *, along: str = "x",
     ----------
     x_px, y_px : both channels' measured positions for each calibration point
     angle_rad : the truth angle this map returns (the x channel's for ``along="x"``)
-    along : the channel that measures the angle: its knots are ``segment_rad`` apart;
-        the other channel's (which only carries the coupling) ``cross_segment_rad``
+    cross_angle_rad : the other truth angle (it places the other axis's knots)
+    along : the channel that measures the angle: its knots are ``segment_rad`` apart in
+        its angle; the other channel's (which only carries the coupling)
+        ``cross_segment_rad`` apart in the other angle; every knot at the mean position of
+        a calibration angle, as in :func:`fit_calibration`
     """
     x = np.asarray(x_px, dtype=np.float64)
     y = np.asarray(y_px, dtype=np.float64)
     a = np.asarray(angle_rad, dtype=np.float64)
-    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(a)
-    x, y, a = x[ok], y[ok], a[ok]
+    b = np.asarray(cross_angle_rad, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(a) & np.isfinite(b)
+    x, y, a, b = x[ok], y[ok], a[ok], b[ok]
     own, other = (x, y) if along == "x" else (y, x)
-    k_own = _knots(own, a, segment_rad)
-    spread = np.ptp(other) or 1.0
-    n_other = max(1, int(np.ceil(spread * abs(np.polyfit(own, a, 1)[0]) / cross_segment_rad)))
-    k_other = np.linspace(other.min(), other.min() + spread, n_other + 1)
+    k_own = _grid_knots(own, a, segment_rad)
+    k_other = _grid_knots(other, b, cross_segment_rad)
     kx, ky = (k_own, k_other) if along == "x" else (k_other, k_own)
     hx, hy = _design(x, kx, 1), _design(y, ky, 1)
     design = (hx[:, :, None] * hy[:, None, :]).reshape(len(x), -1)

@@ -232,10 +232,13 @@ def monte_carlo_histogram(monte_carlo) -> Figure:
     """
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     ax_max, ax_3s = fig.subplots(1, 2)
-    for k, mc in enumerate(monte_carlo):
-        for ax, values in ((ax_max, mc.max_error_arcsec), (ax_3s, mc.three_sigma_arcsec)):
-            ax.hist(values, bins=max(5, len(values) // 2), histtype="step", color=f"C{k}",
-                    linewidth=1.5, label=f"{mc.estimator} ({len(values)} sensors)")
+    for ax, name in ((ax_max, "max_error_arcsec"), (ax_3s, "three_sigma_arcsec")):
+        every = np.concatenate([getattr(mc, name) for mc in monte_carlo])
+        n = max(len(getattr(mc, name)) for mc in monte_carlo)
+        bins = np.linspace(every.min(), every.max(), max(6, n) + 1)   # shared by all
+        for k, mc in enumerate(monte_carlo):
+            ax.hist(getattr(mc, name), bins=bins, histtype="step", color=f"C{k}",
+                    linewidth=1.5, label=f"{mc.estimator} ({len(getattr(mc, name))} sensors)")
     ax_max.axvline(PAPER_MAX_ERROR_ARCSEC, color="C3", linestyle="--", label="paper: 2″")
     ax_3s.axvline(3 * PAPER_SIGMA_ARCSEC, color="C3", linestyle="--", label="paper: 1.2″")
     _style(ax_max, "max error after calibration, whole field [arcsec]", "sensors",

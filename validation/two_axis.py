@@ -85,14 +85,18 @@ def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndar
     cal_y = fit_calibration(ys, b[:, i0][fit[:, i0]], knots_px=np.unique(ys))
     e1x = np.where(fit, np.nan, (cal_x(x) - a) / ARCSEC)
     e1y = np.where(fit, np.nan, (cal_y(y) - b) / ARCSEC)
-    # knots no closer than the grid step: a checkerboard half still fills every column
-    step = max(np.ptp(a[0]) / (count - 1), np.ptp(b[:, 0]) / (cross_count - 1))
-    own = max(5 * ARCMIN, 1.01 * step)
-    cross = max(20 * ARCMIN, 2.5 * step)
-    c2x = fit_calibration_2d(x[fit], y[fit], a[fit], along="x", segment_rad=own,
-                             cross_segment_rad=cross)
-    c2y = fit_calibration_2d(x[fit], y[fit], b[fit], along="y", segment_rad=own,
-                             cross_segment_rad=cross)
+    # knots on the grid's own angles, each axis with its own step: no segment shorter than
+    # the step; the coupling's knots three steps apart or more (at exactly two, with a
+    # knot on every row of the other axis, an alternating mode of the coefficients has no
+    # data in a checkerboard half: the fit is singular)
+    stage_step = np.ptp(a[0]) / (count - 1)
+    cross_step = np.ptp(b[:, 0]) / (cross_count - 1)
+    c2x = fit_calibration_2d(x[fit], y[fit], a[fit], b[fit], along="x",
+                             segment_rad=max(5 * ARCMIN, stage_step),
+                             cross_segment_rad=max(20 * ARCMIN, 3 * cross_step))
+    c2y = fit_calibration_2d(x[fit], y[fit], b[fit], a[fit], along="y",
+                             segment_rad=max(5 * ARCMIN, cross_step),
+                             cross_segment_rad=max(20 * ARCMIN, 3 * stage_step))
     e2x = np.where(fit, np.nan, (c2x(x, y) - a) / ARCSEC)
     e2y = np.where(fit, np.nan, (c2y(x, y) - b) / ARCSEC)
     return Coupling(np.rad2deg(a[0]), np.rad2deg(b[:, 0]), shift_x, shift_y, e1x, e1y, e2x,

@@ -75,17 +75,23 @@ def test_two_axes_combine_into_the_sun_vector():
     assert theta == pytest.approx(abs(ay)) and phi == pytest.approx(-np.pi / 2)
 
 
-def test_two_dimensional_calibration_is_exact_on_a_bilinear_truth():
-    from scipy.interpolate import RegularGridInterpolator
-
+def test_two_dimensional_calibration_has_its_knots_on_the_grid_and_is_exact():
     from centroid.calibration import fit_calibration_2d
 
-    x, y = np.meshgrid(np.linspace(10, 140, 27), np.linspace(10, 140, 27))
-    x, y = x.ravel(), y.ravel()
-    probe = fit_calibration_2d(x, y, (x - 74.5) * RAD_PER_PX)
-    kx, ky = probe.knots_x_px, probe.knots_y_px
     rng = np.random.default_rng(1)
-    table = rng.normal(0, 1e-4, (len(kx), len(ky))) + (kx[:, None] - 74.5) * RAD_PER_PX
-    truth = RegularGridInterpolator((kx, ky), table)(np.stack([x, y], 1))
-    cal = fit_calibration_2d(x, y, truth)      # the same data give the same knots
-    assert np.abs(cal(x, y) - truth).max() < 1e-9
+    a_grid = np.deg2rad(np.linspace(-1.2, 1.2, 11))            # a coarse stage axis
+    b_grid = np.deg2rad(np.linspace(-1.2, 1.2, 31))            # a fine cross axis
+    p = 74.5 + a_grid / RAD_PER_PX + np.cumsum(rng.uniform(0, 0.3, 11))   # monotone
+    a, b = np.meshgrid(a_grid, b_grid)
+    x = np.interp(a, a_grid, p)
+    y = 74.5 + b / RAD_PER_PX
+    step = a_grid[1] - a_grid[0]
+    cal = fit_calibration_2d(x.ravel(), y.ravel(), a.ravel(), b.ravel(), along="x",
+                             segment_rad=max(5 * ARCMIN, step), cross_segment_rad=20 * ARCMIN)
+    np.testing.assert_allclose(cal.knots_x_px, p)                # one knot per grid column
+    assert len(cal.knots_y_px) == 9                              # 2.4 deg / 20', on rows
+    # the truth is piecewise linear in x with its breaks at the knots: exact between too
+    xm = 0.5 * (p[1:] + p[:-1])
+    am = 0.5 * (a_grid[1:] + a_grid[:-1])
+    np.testing.assert_allclose(cal(x, y), a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cal(xm, np.full(10, 80.0)), am, rtol=0, atol=1e-12)

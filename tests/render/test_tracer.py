@@ -143,3 +143,15 @@ def test_rendered_sunspot_matches_the_analytic_dip(preset):
                          spot_fractions=(0.003, 0.01)).sunspot[1]
     assert rendered == pytest.approx(list(analytic), rel=0.05)
     assert rendered[1] < 0          # a dark spot on the +x side pulls the centroid to -x
+
+
+def test_the_presets_exposure_puts_snr_300_in_the_rendered_peak():
+    """scenes/feng1987.toml's exposure follows from its delta reading and the render."""
+    from detector.model import delta_sigma, exposure_for_snr_ms
+
+    scene = load_scene("feng1987")
+    strip = StripTracer(scene, spp=4096, seed=11).render(np.array([0.0]), np.arange(1))
+    det = scene.detector
+    ms = exposure_for_snr_ms(det, scene.ccd, scene.sun.wavelength_nm, float(strip.max()),
+                             1 / delta_sigma(det))
+    assert det.exposure_time_ms == pytest.approx(ms, rel=0.01)

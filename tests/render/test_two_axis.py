@@ -53,3 +53,19 @@ def test_cross_axis_coupling_is_small_and_zero_at_zero(preset):
     assert c.shift_x.shape == (9, 9) and np.all(c.shift_x[4] == 0)
     assert 0 < c.worst("shift_x") < 2.0                     # arcsec
     assert c.worst("shift_y", within_deg=0.9) < 1.0
+
+
+@pytest.mark.parametrize(("count", "cross_count"), [(11, 31), (21, 21)])
+def test_two_dimensional_calibration_beats_one_axis_on_any_grid(preset, count, cross_count):
+    """The 2-D table's knots follow each axis's own step: a non-square grid calibrates as
+    well as a square one, and the 2-D table is never worse than the 1-D one."""
+    scene = replace(preset, {"ccd.channels": "xy", "sweep.count": count,
+                             "sweep.cross_count": cross_count, "sweep.cross_start_deg": -1.2,
+                             "sweep.cross_stop_deg": 1.2})
+    stage, cross = scene.sweep.grid_rad()
+    c = coupling_study(render_sweep(scene), stage, cross, count=count,
+                       cross_count=cross_count, pixel_angle_arcsec=scene.pixel_angle_arcsec)
+    for ax in ("x", "y"):
+        assert c.worst(f"error_2d_{ax}", within_deg=0.9) < 1.0
+        assert c.worst(f"error_2d_{ax}") < c.worst(f"error_1d_{ax}")
+        assert c.worst(f"error_2d_{ax}", 0.9) < c.worst(f"error_1d_{ax}", 0.9)

@@ -8,7 +8,13 @@ import pytest
 from matplotlib.figure import Figure
 
 from validation.experiment import Experiment
-from validation.figures import error_vs_angle, fig4_output_vs_angle, fig5_fine_output
+from validation.figures import (
+    error_vs_angle,
+    error_vs_angle_estimators,
+    fig4_output_vs_angle,
+    fig5_fine_output,
+    monte_carlo_histogram,
+)
 from validation.plots import save_figure
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -82,3 +88,28 @@ def test_every_figure_has_data_and_saves_png(tmp_path, checks) -> None:
     save_figure(figures[2], path)
     assert path.read_bytes()[:8] == PNG_MAGIC
     assert [p.name for p in tmp_path.iterdir()] == ["error.png"]
+
+
+def test_error_by_estimator_shares_one_scale(checks) -> None:
+    a, b = _experiment(), _experiment()
+    fig = error_vs_angle_estimators({"centroid": a, "template": b})
+    assert len(fig.axes) == 2 and checks.has_data(fig)
+    checks.labelled(fig)
+    assert fig.axes[0].get_ylim() == fig.axes[1].get_ylim()
+    assert "centroid" in fig.axes[0].get_title() and "template" in fig.axes[1].get_title()
+    with pytest.raises(ValueError):
+        error_vs_angle_estimators({})
+
+
+def test_monte_carlo_histogram_has_every_estimator() -> None:
+    from validation.sensors import SensorMonteCarlo
+
+    rng = np.random.default_rng(2)
+    mcs = [SensorMonteCarlo(name, tuple(range(20)), 2 + rng.random(20), 2 + rng.random(20),
+                            1 + 0.1 * rng.random(20)) for name in ("centroid", "template")]
+    fig = monte_carlo_histogram(mcs)
+    assert len(fig.axes) == 2
+    for ax in fig.axes:
+        assert len(ax.patches) == 2                      # one step histogram each
+        labels = [t.get_text() for t in ax.get_legend().texts]
+        assert any("centroid (20 sensors)" in t for t in labels)
