@@ -212,6 +212,8 @@ def _field(field: str) -> str:
 
 
 ESTIMATOR_HELP = "one of: " + ", ".join(NAMES)
+#: A trade study larger than this needs --yes.
+LARGE_STUDY = 10_000
 FIELD_HELP = ("whole: every strip, truncated images included (a table per regime); "
               "untruncated: whole images only")
 THRESHOLD_HELP = ("threshold v_g as a fraction of the calibration sweep's median peak above "
@@ -352,8 +354,12 @@ def trade(
     workers: Annotated[int, typer.Option(help="local Dask worker processes")] = 2,
     scheduler: Annotated[str | None, typer.Option(
         help="run on an existing Dask cluster, tcp://HOST:PORT")] = None,
+    yes: Annotated[bool, typer.Option(
+        "--yes", help=f"run a study of more than {LARGE_STUDY} points")] = False,
 ):
     """A trade study: every point's figures, OUT/results.csv (.parquet) and OUT/report.md."""
+    import time
+
     from sunstrip.trade_job import ClusterError, run_trade
     from validation.trade_schema import plan_study
 
@@ -365,15 +371,27 @@ def trade(
         raise UsageError(f"--workers: {workers} must be >= 1")
     if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise UsageError(f"--scheduler: {scheduler!r} is not tcp://HOST:PORT")
-    plan_study(study)  # a bad study fails here, with one line, before any work
+    plan = plan_study(study)  # a bad study fails here, with one line, before any work
+    n_points = (len(plan.points) + 1) * len(choices[fidelity])
+    if n_points > LARGE_STUDY and not yes:
+        raise UsageError(f"{study}: {n_points} points (about {n_points / 5 / workers / 3600:.1g}"
+                         f" h at 5 analytic points/s per worker); pass --yes to run it")
     with _progress() as bar:
         task = bar.add_task(f"trade {study.name}", total=None)
+        clock = {"t0": time.perf_counter(), "done": 0, "todo": 0}
 
         def start(total: int, cached: int) -> None:
             bar.update(task, total=total, completed=cached)
+            clock.update(t0=time.perf_counter(), todo=total - cached)
 
         def done(_hash: str, ok: bool) -> None:
             bar.advance(task)
+            clock["done"] += 1
+            if clock["done"] == min(clock["todo"], max(2 * workers, 5)) < clock["todo"]:
+                rate = clock["done"] / (time.perf_counter() - clock["t0"])
+                console.print(f"trade: {clock['todo']} points to compute, {rate:.3g} per "
+                              f"second so far: about {clock['todo'] / rate:.0f} s in all",
+                              highlight=False)
 
         try:
             run = run_trade(study, out, fidelities=choices[fidelity], workers=workers,
@@ -381,10 +399,12 @@ def trade(
         except ClusterError as exc:
             raise UsageError(str(exc)) from None
     for h, reason in run.failed:
-        console.print(f"[yellow]point {h[:12]} failed:[/] {escape(reason)}", highlight=False)
+        console.print(f"point {h[:12]} failed: {reason}", highlight=False, markup=False)
+    noted = [r for r in run.rows if r["note"]]
     console.print(f"wrote {out / 'results.csv'}, results.parquet, report.md: "
                   f"{len(run.rows)} rows, {len(run.computed)} computed, "
-                  f"{len(run.cached)} cached, {len(run.failed)} failed, {run.wall_s:.1f} s")
+                  f"{len(run.cached)} cached, {len(run.failed)} failed, {len(noted)} with "
+                  f"undefined figures (see the report), {run.wall_s:.1f} s", highlight=False)
     if run.failed:
         raise typer.Exit(1)
 

@@ -66,7 +66,7 @@ class TradeRun:
 def compute_point(payload: dict) -> dict:
     """Worker task: the figures of one point (payload: scene inputs, estimator, settings)."""
     from centroid.registry import EstimatorSpec
-    from validation.trade import analytic_strips, evaluate_point
+    from validation.trade import analytic_strips, evaluate_point, point_note
 
     t0 = time.perf_counter()
     for key, value in THREAD_ENV.items():
@@ -83,14 +83,23 @@ def compute_point(payload: dict) -> dict:
         strips = analytic_strips
     figures = evaluate_point(scene, spec, settings, strips)
     return {"figures": {k: _plain(v) for k, v in figures.items()},
+            "note": point_note(figures),
             "meta": {"wall_s": round(time.perf_counter() - t0, 3), "pid": os.getpid()}}
 
 
 def _plain(v):
+    """A figure for JSON: a number, "inf" / "-inf", or None for NaN."""
     if isinstance(v, int | bool) or v is None:
         return v
     f = float(v)
+    if math.isinf(f):
+        return "inf" if f > 0 else "-inf"
     return f if math.isfinite(f) else None
+
+
+def _figure(v) -> float:
+    """Inverse of :func:`_plain` (None is NaN)."""
+    return math.nan if v is None else float(v)
 
 
 # ------------------------------------------------------------------------- parent side
@@ -206,7 +215,7 @@ def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] 
                 computed.append(t.hash)
                 if on_done:
                     on_done(t.hash, True)
-    rows = tuple(_rows(plan, tasks, records))
+    rows = tuple(_rows(plan, tasks, records, dict(failed)))
     write_results(out, plan.keys, rows)
     atomic_write_bytes(out / plan.source.name, plan.source.read_bytes())
     # the other fidelity's points, where an earlier run cached them: the report compares
@@ -226,7 +235,8 @@ def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] 
     return run
 
 
-def _rows(plan: Plan, tasks: list[Task], records: dict[str, dict]) -> Iterator[dict]:
+def _rows(plan: Plan, tasks: list[Task], records: dict[str, dict],
+          failed: dict[str, str] | None = None) -> Iterator[dict]:
     from validation.trade import FIGURES
 
     base_hashes = {point_hash(plan.base_design, f, plan.study.settings)
@@ -239,8 +249,10 @@ def _rows(plan: Plan, tasks: list[Task], records: dict[str, dict]) -> Iterator[d
         row = {"point": t.point.index + 1, "role": role, "fidelity": t.fidelity,
                "hash": t.hash[:16], **base_params(t.point, plan.keys)}
         figures = record["figures"] if record else {}
-        row |= {k: (math.nan if figures.get(k) is None else figures[k]) for k in FIGURES}
-        row["error"] = "" if record else "failed (not cached; rerun to retry)"
+        row |= {k: _figure(figures.get(k)) for k in FIGURES}
+        reason = (failed or {}).get(t.hash, "failed in an earlier run")
+        row["error"] = "" if record else f"{reason} (not cached; rerun to retry)"
+        row["note"] = record.get("note", "") if record else ""
         yield row
 
 
@@ -256,7 +268,7 @@ def write_results(out: Path, keys: tuple[str, ...], rows: tuple[dict, ...]) -> N
 
     from validation.trade import FIGURES
 
-    columns = [*META_COLUMNS, *keys, *FIGURES, "error"]
+    columns = [*META_COLUMNS, *keys, *FIGURES, "error", "note"]
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(columns)

@@ -60,6 +60,33 @@ FIGURES = (
 )
 
 
+def ratio(a: float, b: float) -> float:
+    """a / b with the limits spelt out: +-inf for a non-zero a over 0, NaN for 0 / 0 or NaN."""
+    if math.isnan(a) or math.isnan(b) or (a == 0 and b == 0):
+        return math.nan
+    if b == 0:
+        return math.copysign(math.inf, a)
+    return a / b
+
+
+def point_note(figures: dict[str, float]) -> str:
+    """Why some of a point's figures are undefined or infinite ("" when none is)."""
+    notes = []
+    if math.isnan(figures.get("calibrated_max_error_arcsec", math.nan)):
+        fill = figures.get("peak_fill", math.nan)
+        notes.append("undefined: no calibration angle gives a position ("
+                     + (f"the peak fills {fill:.2g} of the well: saturated" if fill >= 1
+                        else "saturated or no Sun") + ")")
+    elif figures.get("calibrated_3sigma_arcsec") == 0:
+        notes.append("the random 3 sigma is 0 (a quantised estimator's answer did not move "
+                     "with the noise): the subdivision is infinite")
+    if figures.get("centroid_sigma_arcsec") == 0:
+        notes.append("the fixed angles' sigma is 0: the efficiency is undefined")
+    if figures.get("budget_sigma_arcsec") == 0:
+        notes.append("the budget's sigma is 0: its subdivision is infinite")
+    return "; ".join(notes)
+
+
 def half_field_deg(scene: Scene) -> float:
     """Half the field of view (deg): atan(n p / 2 / f)."""
     return math.degrees(math.atan(scene.ccd.n_pixels * scene.ccd.pitch_um * 1e-3 / 2
@@ -240,14 +267,14 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
         "exact_sigma_arcsec": mean(paper, "exact_px") * px,
         "predicted_delta_arcsec": eq4_sigma_px(stats.n, stats.area,
                                                scene.detector.paper_delta) * px,
-        "crlb_sigma_arcsec": crlb_px * px, "efficiency": (crlb_px / sigma_px) ** 2,
+        "crlb_sigma_arcsec": crlb_px * px, "efficiency": ratio(crlb_px, sigma_px) ** 2,
         "physical_sigma_arcsec": mean(phys, "sigma_px") * px,
         "physical_predicted_sigma_arcsec": mean(phys, "exact_px") * px,
         "s_curve_pp_arcsec": s_curve_pp_px(ps.s_curve, ps.s_angle_rad, spec) * px,
         "central_field_deg": central,
         **experiment_figures(exp, central, px),
         "budget_sigma_arcsec": budget_px * px,
-        "budget_subdivision": 1 / (3 * budget_px),
+        "budget_subdivision": ratio(1.0, 3 * budget_px),
     }
     return {k: figures[k] for k in FIGURES}
 
@@ -273,5 +300,5 @@ def experiment_figures(exp: experiment.Experiment | None, central_deg: float,
         "calibrated_3sigma_arcsec": three,
         "calibrated_3sigma_untruncated_arcsec": 3 * exp.random_sigma(whole_field=False),
         "calibrated_3sigma_total_arcsec": exp.three_sigma(),
-        "subdivision": pixel_arcsec / three,
+        "subdivision": ratio(pixel_arcsec, three),
     }

@@ -76,6 +76,7 @@ def parameter_figure(rows: list[dict], key: str, keys: tuple[str, ...]) -> Figur
             ax.plot([pos[r[key]] for r in members], [_num(r[fig_key]) for r in members],
                     STYLE.get(fid, "-"), marker="o", markersize=3,
                     label=f"{fid}{': ' + name if name else ''}")
+        _mark_undefined(ax, [pos[r[key]] for r in grid], [_num(r[fig_key]) for r in grid])
         ys = np.array([_num(r[fig_key]) for r in grid])
         ys = ys[np.isfinite(ys)]
         if ys.size and ys.min() > 0 and ys.max() > 100 * ys.min():
@@ -91,6 +92,16 @@ def parameter_figure(rows: list[dict], key: str, keys: tuple[str, ...]) -> Figur
                    fontsize="x-small")
     fig.suptitle(f"figures against {key}")
     return fig
+
+
+def _mark_undefined(ax, x, y) -> None:
+    """Points whose figure is NaN or infinite, as crosses along the axes' foot."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    bad = ~np.isfinite(y) & np.isfinite(x)
+    if bad.any():
+        ax.plot(x[bad], np.full(bad.sum(), 0.03), "x", color="C3", markersize=7,
+                transform=ax.get_xaxis_transform(), clip_on=False,
+                label="undefined or infinite (see the notes)")
 
 
 def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
@@ -113,6 +124,7 @@ def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcse
         fov = np.array([_num(r["fov_deg"]) for r in sel])
         err = np.array([_num(r[error_key]) for r in sel])
         ax.plot(fov, err, "o", alpha=0.5, label=f"{fid}: points")
+        _mark_undefined(ax, fov, err)
         front = pareto_front(fov, err)
         if front.size:
             ax.plot(fov[front], err[front], STYLE.get(fid, "-"), label=f"{fid}: Pareto front")
@@ -182,6 +194,22 @@ def comparison_blocks(rows: list[dict], keys: tuple[str, ...]) -> list:
     ]
 
 
+def _problems(rows: list[dict], keys: tuple[str, ...]) -> list:
+    """The points that failed, and those with undefined or infinite figures, with why."""
+    bad = [r for r in rows if r.get("error") or r.get("note")]
+    if not bad:
+        return []
+    return [Heading("Points that failed or have undefined figures", 2),
+            Paragraph(f"{sum(bool(r.get('error')) for r in bad)} failed (their exception's "
+                      "first line; a rerun retries them), "
+                      f"{sum(bool(r.get('note')) for r in bad)} computed with undefined or "
+                      "infinite figures (crosses on the plots' foot). The same text is in "
+                      "results.csv's `error` and `note` columns."),
+            Table(("point", "fidelity", *keys, "what"),
+                  tuple((str(r["point"]), r["fidelity"], *(_fmt(r[k]) for k in keys),
+                         r.get("error") or r.get("note")) for r in bad))]
+
+
 def _slug(key: str) -> str:
     return key.replace(".", "_")
 
@@ -221,6 +249,7 @@ def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: i
                         tuple((r["fidelity"], r["role"], *(_fmt(r[k]) for k in keys),
                                *(_fmt(r[k]) for k in shown)) for r in rows),
                         caption="Results (every figure of every point is in results.csv)."))
+    blocks += _problems(rows, keys)
     blocks.append(Heading("Accuracy against field of view", 2))
     save_figure(pareto_figure(rows), out / "pareto.png")
     blocks.append(Image("pareto.png", "Calibrated maximum error (whole field) against the "

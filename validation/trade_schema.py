@@ -37,7 +37,7 @@ from scenes.load import SceneError, _one_line, load_scene, replace, scene_inputs
 from scenes.schema import Scene
 
 #: Bump when a point's computation changes, so old cache entries are not reused.
-TRADE_VERSION = 1
+TRADE_VERSION = 2
 ESTIMATOR_KEYS = ("name", "threshold_fraction", "half_width_px", "fit_fraction")
 #: Scene sections a study may not vary: the study's settings own them.
 RESERVED = ("sweep", "render", "name", "description")

@@ -170,3 +170,44 @@ def test_the_same_study_on_an_existing_cluster(studies, tmp_path):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "s" / "results.csv").read_bytes() \
         == (root / "a2" / "results.csv").read_bytes()
+
+
+def test_the_shipped_noise_study_runs_without_a_failed_point(tmp_path):
+    study = Path(__file__).resolve().parents[2] / "scenes" / "trades" / "noise_threshold.toml"
+    result = runner.invoke(app, ["trade", str(study), "--out", str(tmp_path / "n")])
+    assert result.exit_code == 0, result.output
+    assert "0 failed" in " ".join(result.output.split())
+    rows = _rows(tmp_path / "n")
+    assert not any(r["error"] for r in rows)
+    zero = [r for r in rows if r["note"]]
+    # a quantised estimator whose answer never moved: an infinite subdivision, said so
+    assert zero and all(r["subdivision"] == "inf" and "3 sigma is 0" in r["note"] for r in zero)
+    report = (tmp_path / "n" / "report.md").read_text()
+    assert "Points that failed or have undefined figures" in report
+
+
+def test_an_undefined_point_says_why_and_a_failed_one_its_exception(tmp_path, monkeypatch):
+    import sunstrip.trade_job as job
+
+    study = _write(tmp_path / "sat.toml", TINY + '[vary]\n"detector.full_well_e" = [500.0]\n')
+    run = run_trade(study, tmp_path / "s", workers=1)
+    row = next(r for r in run.rows if r["role"] == "grid")
+    assert math.isnan(row["calibrated_max_error_arcsec"]) and "saturated" in row["note"]
+
+    def broken(payload):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(job, "compute_point", broken)
+    other = _write(tmp_path / "other.toml", ANALYTIC)
+    run = run_trade(other, tmp_path / "f", workers=1)
+    assert run.failed and all(r["error"].startswith("ZeroDivisionError: float division")
+                              for r in run.rows)
+    assert "ZeroDivisionError" in (tmp_path / "f" / "report.md").read_text()
+
+
+def test_a_study_of_more_than_ten_thousand_points_needs_yes(tmp_path):
+    values = ", ".join(str(20.0 + k / 1000) for k in range(10001))
+    study = _write(tmp_path / "big.toml", TINY + f'[vary]\n"ccd.pitch_um" = [{values}]\n')
+    result = runner.invoke(app, ["trade", str(study), "--out", str(tmp_path / "b")])
+    assert result.exit_code == 2 and "--yes" in result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "b").exists()
