@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-ARCMIN = np.pi / (180 * 60)
+from scenes.units import ARCMIN, ARCSEC
+
 FORMAT = "sunstrip.calibration/1"
 
 
@@ -181,9 +182,8 @@ def fit_calibration(position_px, angle_rad, *, segment_rad: float = 5 * ARCMIN,
                          "too coarse or too noisy for these segments")
     resid = y - a @ coef
     info = {"n_points": len(x), "segment_arcmin": segment_rad / ARCMIN,
-            "rms_residual_arcsec": float(np.sqrt(np.average(resid**2, weights=w)) / ARCMIN
-                                         * 60),
-            "max_residual_arcsec": float(np.abs(resid).max() / ARCMIN * 60)} | (meta or {})
+            "rms_residual_arcsec": float(np.sqrt(np.average(resid**2, weights=w)) / ARCSEC),
+            "max_residual_arcsec": float(np.abs(resid).max() / ARCSEC)} | (meta or {})
     # degree 1: the hat-function coefficients are the angles at the knots
     return Calibration(kind, knots, coef, degree, info)
 
@@ -257,5 +257,5 @@ def fit_calibration_2d(x_px, y_px, angle_rad, cross_angle_rad, *, along: str = "
     coef, *_ = np.linalg.lstsq(design, a, rcond=None)
     resid = a - design @ coef
     info = {"n_points": len(x), "along": along,
-            "rms_residual_arcsec": float(np.sqrt(np.mean(resid**2)) / ARCMIN * 60)} | (meta or {})
+            "rms_residual_arcsec": float(np.sqrt(np.mean(resid**2)) / ARCSEC)} | (meta or {})
     return Calibration2D(kx, ky, coef.reshape(len(kx), len(ky)), info)

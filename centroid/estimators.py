@@ -6,14 +6,24 @@ Positions are in pixel indices: pixel i's centre is at i, the array's centre at
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
 
-#: Flag bits of an estimate.
-NO_SUN = 1        # nothing above the threshold
-TRUNCATED = 2     # the image above the threshold touches an end of the array
-SATURATED = 4     # a saturated / clipped pixel lies in the image
+
+class StripFlag(enum.IntFlag):
+    """Flag bits of an estimate (one per strip)."""
+
+    NO_SUN = 1        # nothing above the threshold
+    TRUNCATED = 2     # the image above the threshold touches an end of the array
+    SATURATED = 4     # a saturated / clipped pixel lies in the image
+
+
+NO_SUN, TRUNCATED, SATURATED = StripFlag.NO_SUN, StripFlag.TRUNCATED, StripFlag.SATURATED
+#: The default threshold v_g: 10 % of the peak above bias (the paper gives no value; at
+#: 10 % the image covers the paper's "thirty-odd" pixels).
+DEFAULT_THRESHOLD_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -167,7 +177,8 @@ def edge_position(strips: np.ndarray, *, threshold: float | None = None,
 
 
 def windowed_centroid(strips: np.ndarray, *, half_width_px: float, iterations: int = 4,
-                      threshold_fraction: float = 0.1, background: float | None = None,
+                      threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION,
+                      background: float | None = None,
                       saturated: np.ndarray | None = None) -> Estimate:
     """Iteratively re-centred windowed centroid of the background-subtracted profile.
 
@@ -253,7 +264,8 @@ def profile_fit(strips: np.ndarray, *, model: str = "parabola", fraction: float 
 
 
 def phase_correlation(strips: np.ndarray, reference: np.ndarray, reference_centre_px: float,
-                      *, upsample: int = 100, threshold_fraction: float = 0.1,
+                      *, upsample: int = 100,
+                      threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION,
                       saturated: np.ndarray | None = None) -> Estimate:
     """scikit-image's ``phase_cross_correlation`` against a reference strip (an outside peer).
 

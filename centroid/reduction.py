@@ -16,10 +16,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from centroid.calibration import ARCMIN, Calibration, fit_calibration
+from centroid.calibration import Calibration, fit_calibration
 from centroid.estimators import NO_SUN, SATURATED, TRUNCATED, Estimate
 from centroid.registry import EstimatorSpec, Reference, estimate
 from centroid.template import Template
+from scenes.units import ARCMIN
 
 FORMAT = "sunstrip.calibration/2"
 #: Regimes of a strip, by its flags: 0 whole image, 1 and 2 truncated at the low / high

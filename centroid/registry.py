@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from centroid.estimators import (
+    DEFAULT_THRESHOLD_FRACTION,
     Estimate,
     edge_position,
     phase_correlation,
@@ -34,8 +35,6 @@ DESCRIPTIONS = {
 }
 #: Estimators that need a noise-free reference (a template or a reference strip).
 NEEDS_REFERENCE = ("truncation_aware", "template", "phase")
-#: The default threshold: 10 % of the peak above bias (the paper's Fig. 2 shows about it).
-DEFAULT_THRESHOLD_FRACTION = 0.1
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ bias + FW / g in DN.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -31,10 +32,16 @@ from scenes.schema import Ccd, Detector
 PLANCK_J_S = 6.62607015e-34
 LIGHT_M_S = 299792458.0
 
-#: Bits of the per-pixel flag.
-FULL_WELL = 1
-ADC_HIGH = 2
-ADC_LOW = 4
+class PixelFlag(enum.IntFlag):
+    """Bits of the detector's per-pixel flag (the estimates' are
+    :class:`centroid.estimators.StripFlag`)."""
+
+    FULL_WELL = 1     # the electrons reached the full well
+    ADC_HIGH = 2      # the ADC clipped at 2^bits - 1
+    ADC_LOW = 4       # the ADC clipped at 0
+
+
+FULL_WELL, ADC_HIGH, ADC_LOW = PixelFlag.FULL_WELL, PixelFlag.ADC_HIGH, PixelFlag.ADC_LOW
 
 #: How many rms a quoted fluctuation delta is, by ``paper_delta_reading``: 1 sigma; the
 #: maximum fluctuation, 3 sigma (the paper compares its Delta with a measured 3 sigma);

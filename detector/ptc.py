@@ -18,11 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from detector.model import Conversion, electrons_per_irradiance, fixed_pattern
+from detector.model import (
+    QUANTISATION_VAR_DN2,
+    Conversion,
+    electrons_per_irradiance,
+    fixed_pattern,
+)
 from detector.noise import expose_block
 from scenes.schema import Ccd, Detector
-
-QUANTISATION_VAR_DN2 = 1.0 / 12.0
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,10 @@ from datetime import date
 
 import numpy as np
 
+from scenes.units import ARCSEC
+
 #: Solar semidiameter at 1 AU (arcsec), IAU nominal radius / 1 AU (sunpy constants).
 SEMIDIAMETER_1AU_ARCSEC = 959.63
-ARCSEC = math.pi / (180.0 * 3600.0)
 
 #: Neckel & Labs (1994, Sol. Phys. 153, 91) I(mu)/I(1) = sum_k a_k mu^k, a0..a5.
 NECKEL_LABS_1994 = {

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.calibration import ARCMIN
 from centroid.estimators import NO_SUN, TRUNCATED
 from centroid.reduction import Reduction, RegimeSums, StageCalibration, fit_stage_calibration
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec
 from scenes.schema import Scene
+from scenes.units import ARCMIN, ARCSEC
 from sunstrip.dataset import DatasetError, atomic_text_writer
 from sunstrip.expose_job import EXPOSED, _scene, channel_suffix, frame_pieces, open_exposed
 from sunstrip.exr_read import read_channel
@@ -34,8 +34,6 @@ from validation.experiment import (
     peaks_above,
     reference_from_frames,
 )
-
-ARCSEC = ARCMIN / 60
 
 
 @dataclass(frozen=True)

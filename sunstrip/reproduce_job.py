@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION as TH
 from centroid.estimators import threshold_centroid
 from centroid.registry import EstimatorSpec
 from detector.model import conversion
@@ -110,7 +111,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     for label, base_updates, updates in STRAY_CASES:
         base, with_ = (r[k].x for k in stray_labels(base_updates, updates))
         ghost.append((label, *(effects.band_effect(base, with_, fixed_deg, method, method,
-                                                   threshold_fraction=f) for f in (0.1, 0.0))))
+                                                   threshold_fraction=f) for f in (TH, 0.0))))
     spectral = effects.band_effect(fixed.x, r["band-fixed"].x, fixed_deg, method, band_method)
     fixed_err = cases.fixed_error(cal.x, cal.stage_rad, scene)
     uniform = replace(scene, {"detector.prnu_fraction": 0.0,
@@ -122,9 +123,9 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                            central_radiance=disc.central_radiance,
                            transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2,
                            spot_fractions=SUNSPOT_FRACTIONS)
-    c0 = threshold_centroid(fixed.x[3:4], threshold_fraction=0.1).position_px[0]
+    c0 = threshold_centroid(fixed.x[3:4], threshold_fraction=TH).position_px[0]
     sunspot_rendered = np.array([threshold_centroid(r[f"sunspot-{f:g}"].x[3:4],
-                                                    threshold_fraction=0.1).position_px[0] - c0
+                                                    threshold_fraction=TH).position_px[0] - c0
                                  for f in SUNSPOT_FRACTIONS])
     two = r["two-axis"]
     m2 = sizes.coupling_grid

@@ -45,3 +45,45 @@ def test_one_module_sets_the_variant():
 @pytest.mark.parametrize("path", _modules("centroid"), ids=lambda p: str(p.relative_to(ROOT)))
 def test_centroid_does_no_file_io(path):
     assert not _imports(path) & {"os", "io", "pathlib", "OpenEXR", "json", "shutil"}
+
+
+@pytest.mark.parametrize("path", _modules("detector"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_detector_sits_on_scenes_alone(path):
+    assert not _imports(path) & {"render", "centroid", "validation", "sunstrip", "mitsuba",
+                                 "drjit", "typer", "rich"}
+
+
+@pytest.mark.parametrize("path", _modules("centroid"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_centroid_knows_no_detector_or_validation(path):
+    assert not _imports(path) & {"detector", "validation", "render", "sunstrip"}
+
+
+ONE_DEFINITION = ("ARCSEC", "ARCMIN", "DEG", "DEFAULT_THRESHOLD_FRACTION",
+                  "QUANTISATION_VAR_DN2")
+
+
+def test_units_and_defaults_have_one_definition():
+    """A module-level assignment to a shared constant exists once in the packages."""
+    where: dict[str, list[str]] = {name: [] for name in ONE_DEFINITION}
+    for path in _modules("scenes", "render", "detector", "centroid", "validation", "sunstrip"):
+        for node in ast.parse(path.read_text()).body:
+            targets = node.targets if isinstance(node, ast.Assign) else []
+            for t in targets:
+                names = [e.id for e in (t.elts if isinstance(t, ast.Tuple) else [t])
+                         if isinstance(e, ast.Name)]
+                for n in set(names) & set(ONE_DEFINITION):
+                    where[n].append(str(path.relative_to(ROOT)))
+    assert {n: len(w) for n, w in where.items()} == dict.fromkeys(ONE_DEFINITION, 1), where
+
+
+def test_no_threshold_default_is_typed_as_a_number():
+    """Every ``threshold_fraction=`` default is the one constant, never a literal 0.1."""
+    for path in _modules("centroid", "validation", "sunstrip"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                args = node.args.args + node.args.kwonlyargs
+                defaults = [None] * (len(node.args.args) - len(node.args.defaults)) \
+                    + node.args.defaults + node.args.kw_defaults
+                for arg, default in zip(args, defaults, strict=True):
+                    if arg.arg == "threshold_fraction" and isinstance(default, ast.Constant):
+                        assert default.value is None, f"{path}:{node.lineno} {node.name}"

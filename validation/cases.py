@@ -13,13 +13,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.calibration import ARCMIN, fit_calibration
-from centroid.estimators import TRUNCATED, edge_position, threshold_centroid
+from centroid.calibration import fit_calibration
+from centroid.estimators import (
+    DEFAULT_THRESHOLD_FRACTION,
+    TRUNCATED,
+    edge_position,
+    threshold_centroid,
+)
 from centroid.reduction import Reduction, fixed_threshold
 from detector.model import QUANTISATION_VAR_DN2, conversion, noise_floor_e, signal_dn
 from detector.noise import expose_frames
 from scenes.load import replace
 from scenes.schema import Scene
+from scenes.units import ARCMIN, ARCSEC
 from validation.budget import (
     a6_sigma_px,
     centroid_sigma_px,
@@ -28,8 +34,6 @@ from validation.budget import (
     profile_stats,
 )
 from validation.profile import ideal_lens_strip
-
-ARCSEC = ARCMIN / 60
 
 
 def _noise_free_dn(irradiance: np.ndarray, scene: Scene) -> tuple[np.ndarray, object]:
@@ -71,7 +75,7 @@ class RandomErrorPoint:
 
 def random_error(irradiance: np.ndarray, derivative: np.ndarray, angles_deg: np.ndarray,
                  scene: Scene, *, deltas=(1 / 100, 1 / 2500), realizations: int = 500,
-                 threshold_fraction: float = 0.1, noise_seed: int = 100,
+                 threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION, noise_seed: int = 100,
                  include_physical: bool = True) -> tuple[RandomErrorPoint, ...]:
     """Scatter of the thresholded centroid over noisy realizations at fixed angles.
 
@@ -239,7 +243,8 @@ class FixedError:
 
 
 def fixed_error(irradiance: np.ndarray, stage_angle_rad: np.ndarray, scene: Scene, *,
-                prnu=(0.0, 0.01, 0.02, 0.035, 0.05, 0.1), threshold_fraction: float = 0.1,
+                prnu=(0.0, 0.01, 0.02, 0.035, 0.05, 0.1),
+                threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION,
                 segment_arcmin: float = 5.0) -> FixedError:
     """PRNU's fixed error: noise-free DN frames of one sensor instance per PRNU level.
 
@@ -286,7 +291,8 @@ class Invariance:
 
 def invariance(irradiance: np.ndarray, scene: Scene, *,
                scales=(0.25, 0.5, 1.0, 2.0, 4.0), gains=(2.5, 5.0, 10.0),
-               thresholds=(0.05, 0.1, 0.2, 0.3, 0.5), threshold_fraction: float = 0.1
+               thresholds=(0.05, 0.1, 0.2, 0.3, 0.5),
+               threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION
                ) -> Invariance:
     """Noise-free DN of one strip: intensity x0.25 .. x4, gain, threshold.
 
@@ -346,7 +352,8 @@ class Asymmetry:
 def asymmetry(sweep: np.ndarray, sweep_angle_rad: np.ndarray, strip: np.ndarray,
               scene: Scene, *, central_radiance: float, transmittance: float,
               gradients=(0.001, 0.005, 0.01, 0.02, 0.05),
-              spot_fractions=(0.001, 0.003, 0.01), threshold_fraction: float = 0.1
+              spot_fractions=(0.001, 0.003, 0.01),
+              threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION
               ) -> Asymmetry:
     """The cases that break the centroid's symmetry.
 

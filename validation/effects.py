@@ -12,8 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from centroid.calibration import ARCMIN
-from centroid.estimators import threshold_centroid
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION, threshold_centroid
 from centroid.reduction import Reduction
 from scenes.schema import Scene
 from validation.experiment import calibrate_sweep, score
@@ -21,7 +20,6 @@ from validation.experiment import calibrate_sweep, score
 if TYPE_CHECKING:
     from validation.cases import MethodError
 
-ARCSEC = ARCMIN / 60
 
 
 @dataclass(frozen=True)
@@ -92,7 +90,7 @@ class BandEffect:
 
 def band_effect(mono: np.ndarray, band: np.ndarray, angle_deg: np.ndarray,
                 mono_method: MethodError, band_method: MethodError,
-                threshold_fraction: float = 0.1) -> BandEffect:
+                threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION) -> BandEffect:
     """How far band rendering moves the centroid and the S-curve (same angles, same sweep)."""
     c = [threshold_centroid(x, threshold_fraction=threshold_fraction).position_px
          for x in (mono, band)]

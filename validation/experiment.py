@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.calibration import ARCMIN
 from centroid.estimators import TRUNCATED, threshold_centroid
 from centroid.reduction import (
     Reduction,
@@ -30,8 +29,7 @@ from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference
 from centroid.template import template_from_strips
 from detector.model import noise_floor_e
 from scenes.schema import Scene
-
-ARCSEC = ARCMIN / 60
+from scenes.units import ARCMIN, ARCSEC
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION as DEFAULT
 from centroid.registry import EstimatorSpec, Reference
 from detector.model import conversion, delta_sigma, exposure_for_snr_ms
 from detector.noise import expose_frames
@@ -101,17 +102,17 @@ NOISE_FREE = {"detector.noise_model": "paper", "detector.paper_delta": 1e-9,
               "detector.paper_delta_reading": "sigma"}
 READINGS = (
     ("preset: delta = 1/100 as a 3-sigma maximum (SNR 300), PRNU 10 % as max deviation",
-     {}, 0.1),
-    ("delta as 1 sigma (SNR 100)", {"detector.paper_delta_reading": "sigma"}, 0.1),
+     {}, DEFAULT),
+    ("delta as 1 sigma (SNR 100)", {"detector.paper_delta_reading": "sigma"}, DEFAULT),
     ("delta as peak to peak (SNR 500)", {"detector.paper_delta_reading": "peak_to_peak"},
-     0.1),
-    ("PRNU 10 % as rms", {"detector.prnu_reading": "sigma"}, 0.1),
-    ("PRNU 10 % as peak to peak", {"detector.prnu_reading": "peak_to_peak"}, 0.1),
+     DEFAULT),
+    ("PRNU 10 % as rms", {"detector.prnu_reading": "sigma"}, DEFAULT),
+    ("PRNU 10 % as peak to peak", {"detector.prnu_reading": "peak_to_peak"}, DEFAULT),
     ("threshold 5 % of the median peak (the paper gives none)", {}, 0.05),
-    ("no temporal noise (PRNU, S-curve, render noise)", NOISE_FREE, 0.1),
+    ("no temporal noise (PRNU, S-curve, render noise)", NOISE_FREE, DEFAULT),
     ("no temporal noise, uniform pixels (S-curve, render noise)",
      NOISE_FREE | {"detector.prnu_fraction": 0.0, "detector.dark_nonuniformity_sigma": 0.0},
-     0.1),
+     DEFAULT),
 )
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from centroid.calibration import ARCMIN
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION
 from centroid.reduction import Reduction
 from centroid.registry import EstimatorSpec
 from detector.model import (
@@ -26,6 +26,7 @@ from detector.model import (
     signal_dn,
 )
 from scenes.schema import Scene
+from scenes.units import ARCSEC
 from validation import budget_figures, figures
 from validation.budget import EDGE_MAX_ERROR_PX, profile_stats
 from validation.cases import (
@@ -40,9 +41,7 @@ from validation.experiment import Experiment, calibrate_sweep, score
 from validation.plots import coupling_figure, save_figure
 from validation.report import Heading, Table, to_html, to_markdown
 
-ARCSEC = ARCMIN / 60
 EDGE_SPEC = EstimatorSpec(name="edge")
-PRESET_THRESHOLD = 0.1
 #: Half-width (deg) of the central field, clear of the kink where truncation begins.
 CENTRAL_DEG = 0.8
 INF = math.inf
@@ -188,7 +187,7 @@ def build_summary(r: Results) -> dict:
     white = [p for p in r.random if p.model == "paper" and p.delta > 0.005]
     sigma_px = float(np.mean([p.sigma_px for p in white]))
     a6_px = float(np.mean([p.a6_px for p in white]))
-    k_s = r.method.thresholds.index(PRESET_THRESHOLD)
+    k_s = r.method.thresholds.index(DEFAULT_THRESHOLD_FRACTION)
     exp = r.experiment
     lo, hi = exp.field_deg(True)
     # the first edge sticks at pixel 0 once the image is truncated: its untruncated field
@@ -272,7 +271,7 @@ def _rel(a: float, b: float, tol: float = 0.1) -> bool:
 
 
 def _table(m: dict, px: float, r: Results) -> list[dict]:
-    th = f"{PRESET_THRESHOLD * 100:g} % of the median peak"
+    th = f"{DEFAULT_THRESHOLD_FRACTION * 100:g} % of the median peak"
     return [
         _row("pixel angle (arcsec)", "pixel_angle", px, px, "exact", True),
         _row("field of view (deg)", "fov", m["fov_deg"]),

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from centroid.estimators import threshold_centroid
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION, threshold_centroid
 from scenes.schema import Scene
 
 #: Each misalignment key, the step used for the symmetric difference, and its unit.
@@ -58,7 +58,7 @@ def perturbed(perturbations=PERTURBATIONS) -> tuple[tuple[str, dict], ...]:
 
 
 def sensitivities(scene: Scene, strips: dict[str, np.ndarray], angles_deg, *,
-                  threshold_fraction: float = 0.1,
+                  threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION,
                   perturbations=PERTURBATIONS) -> tuple[Sensitivity, ...]:
     """Difference the centroids of each misalignment rendered at -step and +step.
 

@@ -9,10 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from centroid.calibration import ARCMIN, fit_calibration, fit_calibration_2d
-from centroid.estimators import threshold_centroid
-
-ARCSEC = ARCMIN / 60
+from centroid.calibration import fit_calibration, fit_calibration_2d
+from centroid.estimators import DEFAULT_THRESHOLD_FRACTION, threshold_centroid
+from scenes.units import ARCMIN, ARCSEC
 
 
 @dataclass(frozen=True)
@@ -55,7 +54,7 @@ class Coupling:
 
 def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndarray, *,
                    count: int, cross_count: int, pixel_angle_arcsec: float,
-                   threshold_fraction: float = 0.1) -> Coupling:
+                   threshold_fraction: float = DEFAULT_THRESHOLD_FRACTION) -> Coupling:
     """Coupling of a two-axis render: frames (n, 2, n_pixels), cross angle outer.
 
     Parameters

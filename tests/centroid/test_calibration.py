@@ -11,7 +11,8 @@ from centroid.angles import (
     two_axis_angles,
     two_axis_direction,
 )
-from centroid.calibration import ARCMIN, Calibration, fit_calibration
+from centroid.calibration import Calibration, fit_calibration
+from scenes.units import ARCMIN, ARCSEC
 
 PX = np.linspace(4.0, 146.0, 901)
 RAD_PER_PX = 27e-3 / 96.43
@@ -21,16 +22,16 @@ def test_piecewise_linear_truth_is_reproduced_exactly():
     probe = fit_calibration(PX, (PX - 74.5) * RAD_PER_PX)
     knots = probe.knots_px
     rng = np.random.default_rng(3)
-    at_knots = (knots - 74.5) * RAD_PER_PX + rng.normal(0, 30 * ARCMIN / 60, len(knots))
+    at_knots = (knots - 74.5) * RAD_PER_PX + rng.normal(0, 30 * ARCSEC, len(knots))
     truth = np.interp(PX, knots, at_knots)
     cal = fit_calibration(PX, truth, knots_px=knots)
-    assert np.abs(cal(PX) - truth).max() < 1e-4 * ARCMIN / 60   # 1e-4 arcsec
+    assert np.abs(cal(PX) - truth).max() < 1e-4 * ARCSEC   # 1e-4 arcsec
     assert len(knots) - 1 == pytest.approx(np.ptp(PX) * RAD_PER_PX / (5 * ARCMIN), abs=1)
 
 
 @pytest.mark.parametrize("kind", ["piecewise_linear", "spline"])
 def test_smooth_distortion_is_reduced_below_one_percent(kind):
-    size = 30 * ARCMIN / 60                                      # 30" of distortion
+    size = 30 * ARCSEC                                      # 30" of distortion
     truth = (PX - 74.5) * RAD_PER_PX + size * np.sin(2 * np.pi * PX / 150)
     cal = fit_calibration(PX, truth, kind=kind)
     assert np.abs(cal(PX) - truth).max() < 0.01 * size

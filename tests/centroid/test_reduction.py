@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from centroid.calibration import ARCMIN, stage_knot_indices
+from centroid.calibration import stage_knot_indices
 from centroid.estimators import NO_SUN, SATURATED, TRUNCATED, Estimate
 from centroid.reduction import (
     TRUNCATED_SEGMENT_FACTOR,
@@ -18,6 +18,7 @@ from centroid.reduction import (
     regime_of,
 )
 from centroid.registry import EstimatorSpec
+from scenes.units import ARCMIN
 
 N = 150
 STEP = np.deg2rad(2.4 / 900)
