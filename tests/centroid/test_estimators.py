@@ -14,22 +14,12 @@ from centroid.estimators import (
 )
 from centroid.registry import NAMES, EstimatorSpec, Reference, estimate
 from centroid.template import template_from_strips
-from validation.profile import projected_disc
 
 N = 150
-RADIUS_PX = 16.6
-LIMB = (0.37885, 1.25553, -1.70908, 2.19647, -1.59554, 0.47378)
-SUB = (np.arange(64) + 0.5) / 64 - 0.5
-
-
-def profile(centre, scale=1.0, background=0.0):
-    """Pixel-integrated limb-darkened band centred at ``centre`` (pixel index)."""
-    i = np.arange(N)[:, None] + SUB[None, :]
-    return scale * projected_disc(i - centre, RADIUS_PX, LIMB).mean(1) + background
 
 
 @pytest.fixture(scope="module")
-def reference():
+def reference(profile):
     centres = np.linspace(40, 110, 701)
     t = template_from_strips(np.stack([profile(c) for c in centres]), centres)
     return Reference(t, profile(74.5), 74.5)
@@ -44,7 +34,7 @@ TOLERANCE = {"centroid": 0.05, "truncation_aware": 0.05, "edge": 1.0, "edge_midp
 @settings(max_examples=25, deadline=None)
 @given(centre=st.floats(40, 100), shift=st.floats(-15, 15))
 @pytest.mark.parametrize("name", NAMES)
-def test_shifting_the_profile_shifts_the_answer(reference, name, centre, shift):
+def test_shifting_the_profile_shifts_the_answer(profile, reference, name, centre, shift):
     spec = EstimatorSpec(name=name)
     a = estimate(spec, profile(centre)[None], reference=reference).position_px[0]
     b = estimate(spec, profile(centre + shift)[None], reference=reference).position_px[0]
@@ -54,7 +44,7 @@ def test_shifting_the_profile_shifts_the_answer(reference, name, centre, shift):
 # the first edge sits a solar radius before the centre by construction: not a centre estimate
 @pytest.mark.parametrize("name", [n for n in NAMES if n != "edge"])
 @pytest.mark.parametrize("centre", [60.0, 74.5, 91.0, 100.5])
-def test_symmetric_profile_gives_its_exact_centre(reference, name, centre):
+def test_symmetric_profile_gives_its_exact_centre(profile, reference, name, centre):
     got = estimate(EstimatorSpec(name=name), profile(centre)[None],
                    reference=reference).position_px[0]
     exact = 1e-9 if name not in ("template", "phase", "edge_midpoint") else 0.01
@@ -63,7 +53,7 @@ def test_symmetric_profile_gives_its_exact_centre(reference, name, centre):
 
 @settings(max_examples=40, deadline=None)
 @given(centre=st.floats(30, 120), scale=st.floats(0.25, 4.0))
-def test_centroid_with_relative_threshold_ignores_intensity_and_gain(centre, scale):
+def test_centroid_with_relative_threshold_ignores_intensity_and_gain(profile, centre, scale):
     a = threshold_centroid(profile(centre)[None], threshold_fraction=0.2).position_px
     b = threshold_centroid(profile(centre, scale)[None], threshold_fraction=0.2).position_px
     assert b == pytest.approx(a, abs=1e-10)
@@ -72,12 +62,13 @@ def test_centroid_with_relative_threshold_ignores_intensity_and_gain(centre, sca
 @settings(max_examples=40, deadline=None)
 @given(centre=st.sampled_from([50.0, 50.5, 74.5, 99.0]), scale=st.floats(0.25, 4.0),
        threshold=st.floats(0.0, 0.2))
-def test_symmetric_change_does_not_move_the_fixed_threshold_centroid(centre, scale, threshold):
+def test_symmetric_change_does_not_move_the_fixed_threshold_centroid(profile, centre, scale,
+                                                                    threshold):
     got = threshold_centroid(profile(centre, scale)[None], threshold=threshold).position_px[0]
     assert got == pytest.approx(centre, abs=1e-9)
 
 
-def test_edge_method_moves_with_intensity_and_shows_half_pixel_quantisation():
+def test_edge_method_moves_with_intensity_and_shows_half_pixel_quantisation(profile):
     peak = profile(74.5).max()
     threshold = 0.3 * peak
     edges = [edge_position(profile(74.5, s)[None], threshold=threshold).position_px[0]
@@ -91,7 +82,7 @@ def test_edge_method_moves_with_intensity_and_shows_half_pixel_quantisation():
     assert np.all(x1 == np.round(x1))
 
 
-def test_flags_no_sun_truncated_saturated():
+def test_flags_no_sun_truncated_saturated(profile):
     strips = np.stack([np.zeros(N), profile(5.0), profile(74.5)])
     sat = np.zeros_like(strips, dtype=np.uint8)
     sat[2, 74] = 1
@@ -101,7 +92,7 @@ def test_flags_no_sun_truncated_saturated():
     assert not est.valid.any()
 
 
-def test_batches_of_any_shape_and_dtype():
+def test_batches_of_any_shape_and_dtype(profile):
     strips = np.stack([profile(c) for c in (50.0, 70.0, 90.0, 110.0)]).reshape(2, 2, N)
     est = threshold_centroid(strips.astype(np.float32), threshold_fraction=0.1, chunk=3)
     flat = threshold_centroid(strips.reshape(4, N), threshold_fraction=0.1)
@@ -109,7 +100,7 @@ def test_batches_of_any_shape_and_dtype():
     assert np.allclose(est.position_px.ravel(), flat.position_px, atol=1e-4)
 
 
-def test_estimators_ignore_a_constant_background(reference):
+def test_estimators_ignore_a_constant_background(profile, reference):
     for name in ("windowed", "template"):
         spec = EstimatorSpec(name=name)
         a = estimate(spec, profile(71.3)[None], reference=reference).position_px[0]
@@ -118,7 +109,7 @@ def test_estimators_ignore_a_constant_background(reference):
         assert b == pytest.approx(a, abs=0.01)
 
 
-def test_bad_settings_are_named():
+def test_bad_settings_are_named(profile):
     with pytest.raises(ValueError, match="estimator"):
         EstimatorSpec(name="magic")
     with pytest.raises(ValueError, match="threshold_fraction"):

@@ -15,28 +15,18 @@ from centroid.template import (
     truncation_aware,
 )
 from validation.budget import crlb_sigma_px
-from validation.profile import projected_disc
 
 N = 150
-RADIUS_PX = 16.6
-LIMB = (0.37885, 1.25553, -1.70908, 2.19647, -1.59554, 0.47378)
-SUB = (np.arange(64) + 0.5) / 64 - 0.5
 PIXEL_ARCSEC = 57.75
 
 
-def profile(centre, radius=RADIUS_PX):
-    """Pixel-integrated limb-darkened band centred at ``centre`` (pixel index), unit scale."""
-    i = np.arange(N)[:, None] + SUB[None, :]
-    return projected_disc(i - np.asarray(centre)[..., None, None], radius, LIMB).mean(-1)
-
-
 @pytest.fixture(scope="module")
-def template():
+def template(profile):
     centres = np.linspace(40, 110, 701)
     return template_from_strips(profile(centres), centres)
 
 
-def test_the_spline_template_reproduces_the_profile(template):
+def test_the_spline_template_reproduces_the_profile(profile, template):
     peak = profile(74.5).max()
     for c in (50.37, 74.5, 99.91):
         t, _ = template(np.arange(N) - c)
@@ -54,7 +44,7 @@ def test_template_survives_json_and_scales_with_the_disc(template):
 
 
 @pytest.mark.parametrize("centre", [135.0, 142.3, 149.0, 151.5, 9.7, 1.2])
-def test_truncation_aware_recovers_a_truncated_image_within_0_05_arcsec(template, centre):
+def test_truncation_aware_recovers_a_truncated_image_within_0_05_arcsec(profile, template, centre):
     strip = profile(centre)[None]
     est = truncation_aware(strip, template, threshold=0.1 * profile(74.5).max())
     assert est.flag[0] & TRUNCATED
@@ -63,7 +53,7 @@ def test_truncation_aware_recovers_a_truncated_image_within_0_05_arcsec(template
     assert abs(centroid - centre) * PIXEL_ARCSEC > 10      # what the centroid makes of it
 
 
-def test_whole_images_keep_the_centroid(template):
+def test_whole_images_keep_the_centroid(profile, template):
     strips = profile(np.array([60.2, 88.8]))
     th = 0.1 * strips.max()
     est = truncation_aware(strips, template, threshold=th)
@@ -71,7 +61,7 @@ def test_whole_images_keep_the_centroid(template):
                                   threshold_centroid(strips, threshold=th).position_px)
 
 
-def test_noise_weighted_fit_reaches_the_cramer_rao_bound(template):
+def test_noise_weighted_fit_reaches_the_cramer_rao_bound(profile, template):
     """Shot + read noise at the preset's levels (1e5 e- peak, 125 e-/DN, 100 e- read).
 
     The efficiency (bound / sigma)^2 of an efficient estimator is 1; from K realizations
