@@ -1,28 +1,21 @@
-"""Benchmark: `sunstrip expose` throughput and memory, side by side with its baselines.
+"""Benchmark: `sunstrip expose` into exposed.zarr, side by side with its baselines.
 
 Prints, in one run, on synthetic datasets of N frames x K realizations cycled from real
-rendered strips:
+rendered strips (each expose a fresh process, so its peak RSS is its own):
 
-* ``expose`` end to end (``sunstrip.expose_job.run_expose``: 2 worker processes, memory
-  maps, the two-part exposed.exr), durable (fsync before the rename, the default) and
-  page-cache only (``durable=False``): strips per second (best and median of the repeats)
-  and the peak resident memory of the process tree, for two dataset sizes (memory must
-  not grow with the size);
-* the disk: the same number of bytes written and fsynced by one ``write`` (the ceiling
-  of any durable writer of that file);
-* the detector alone (no files) on 2 processes;
-* the normal deviates: ``Generator.standard_normal`` (numpy's ziggurat) against
-  :func:`detector.noise.standard_normal` (Box-Muller on raw bits);
+* the DN codecs (none, Blosc LZ4 byte- and bit-shuffle, Blosc Zstd-1 bit-shuffle; every
+  chunk also checksummed, crc32c): strips/s and bytes per strip on disk, durable (every
+  chunk fsynced, then the store, before it is renamed into place);
+* ``expose`` of the largest dataset (``--large``: 1e6 frames x 10) with the chosen codec
+  and uncompressed, durable: strips/s of each repeat, the peak RSS of the parent and of a
+  worker process;
+* the disk: the same number of bytes written and fsynced by one ``write`` (the ceiling of
+  any durable writer of that store);
+* the detector alone (no files, uint16 output) on 2 processes;
 * the textbook per-frame loop: one ``SeedSequence`` and Generator per frame and
   realization, exact Poisson shot noise plus Gaussian read noise.
 
-* the page cache: the same bytes written by 2 processes with ``pwrite`` (no compute, no
-  fsync), the floor of the kernel's cost for that file.
-
-Every timed run starts from a quiet page cache (``os.sync``) and writes a new file. One
-untimed run per dataset comes first: on this virtual machine the first gigabyte a process
-tree writes costs ~10x the next (the host backs the guest's fresh pages); the page-cache
-row shows that spread too.
+Every timed run starts from a quiet page cache (``os.sync``) and writes a new store.
 
 Usage: python benchmarks/expose.py [--quick] [--repeats R] [--large]
 """
@@ -30,11 +23,12 @@ Usage: python benchmarks/expose.py [--quick] [--repeats R] [--large]
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import os
-import resource
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -43,48 +37,46 @@ from pathlib import Path
 import numpy as np
 
 from detector.model import conversion
-from detector.noise import FRAME_BLOCK, expose_block, standard_normal
+from detector.noise import FRAME_BLOCK, expose_block
 from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
-from sunstrip.dataset import atomic_write_json
-from sunstrip.expose_job import EXPOSED, run_expose
-from sunstrip.exr_write import ExrRowWriter
-from sunstrip.render_job import FRAMES, MANIFEST, render_manifest
+from sunstrip.datasets import EXPOSED, Dataset
+from sunstrip.datasets.exposure import DN_CODEC, DN_CODECS, store_bytes
+from sunstrip.render_job import render_manifest
+
+CHILD = """
+import json, resource, sys, time
+from pathlib import Path
+from sunstrip.expose_job import run_expose
+out, k, codec = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+t0 = time.perf_counter()
+run_expose(out, realizations=k, noise_seed=1, workers=2, dn_codec=codec)
+wall = time.perf_counter() - t0
+print(json.dumps({"wall_s": wall,
+                  "parent_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                  "worker_rss": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024}))
+"""
 
 
-def _make_dataset(out: Path, n_frames: int, seed_strips: np.ndarray, scene) -> None:
-    """A run directory of n_frames strips cycled from real rendered ones (streamed)."""
-    out.mkdir(parents=True, exist_ok=True)
+def make_dataset(out: Path, n_frames: int, seed_strips: np.ndarray, scene) -> None:
+    """A run directory of n_frames strips cycled from real rendered ones."""
+    scene = replace(scene, {"sweep.count": n_frames})
     h = config_hash(scene)
-    with ExrRowWriter(out / FRAMES, seed_strips.shape[1], n_frames, {"irradiance": np.float32},
-                      {"sunstrip_config_hash": h}) as w:
-        for start in range(0, n_frames, 65536):
-            n = min(65536, n_frames - start)
-            idx = np.arange(start, start + n) % len(seed_strips)
-            w.write_rows({"irradiance": seed_strips[idx]})
-    atomic_write_json(out / MANIFEST, render_manifest(scene, h, np.zeros(n_frames), 0.0))
+    stage, cross = scene.sweep.grid_rad()
+    frames = seed_strips[np.arange(n_frames) % len(seed_strips)]
+    with Dataset.for_render(out, h, force=True) as ds:
+        ds.commit_render({"irradiance": frames}, render_manifest(scene, h, stage, 0.0, cross))
 
 
-def _peak_rss_gib() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return max(own, kids) / 2**20
-
-
-def expose_rates(out: Path, k: int, durable: bool, repeats: int) -> tuple[list[float], int]:
-    """Strips/s of each repeat (each into a fresh exposed.exr) and the file's size."""
-    n_frames = None
-    rates, size = [], 0
-    for _ in range(repeats):
-        (out / EXPOSED).unlink(missing_ok=True)
-        os.sync()
-        t0 = time.perf_counter()
-        manifest = run_expose(out, realizations=k, noise_seed=1, workers=2, durable=durable)
-        wall = time.perf_counter() - t0
-        n_frames = manifest["n_frames"]
-        rates.append(n_frames * k / wall)
-        size = (out / EXPOSED).stat().st_size
-    return rates, size
+def expose_run(out: Path, k: int, codec: str) -> dict:
+    """One durable expose in a fresh process: wall time, peak RSS, the store's bytes."""
+    shutil.rmtree(out / EXPOSED, ignore_errors=True)
+    os.sync()
+    done = subprocess.run([sys.executable, "-c", CHILD, str(out), str(k), codec],
+                          check=True, capture_output=True, text=True)
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    result["bytes"] = store_bytes(out / EXPOSED)
+    return result
 
 
 def disk_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
@@ -108,38 +100,11 @@ def disk_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
     return rates
 
 
-def _pwrite_task(args) -> None:
-    path, chunk, blocks = args
-    fd = os.open(path, os.O_WRONLY)
-    try:
-        for i in blocks:
-            os.pwrite(fd, chunk, i * len(chunk))
-    finally:
-        os.close(fd)
-
-
-def page_cache_rates(directory: Path, nbytes: int, repeats: int) -> list[float]:
-    """Bytes/s of 2 processes pwriting ``nbytes`` in 1.5 MiB chunks (a preallocated file)."""
-    chunk = np.random.default_rng(0).integers(0, 256, 3 << 19, dtype=np.uint8).tobytes()
-    n = -(-nbytes // len(chunk))
-    path = directory / "cache.bin"
-    rates = []
-    with mp.get_context("fork").Pool(2) as pool:
-        for _ in range(repeats):
-            path.unlink(missing_ok=True)
-            os.sync()
-            with open(path, "wb") as f:
-                os.posix_fallocate(f.fileno(), 0, n * len(chunk))
-            t0 = time.perf_counter()
-            pool.map(_pwrite_task, [(str(path), chunk, range(k, n, 2)) for k in (0, 1)])
-            rates.append(n * len(chunk) / (time.perf_counter() - t0))
-    path.unlink()
-    return rates
-
-
 def _compute_task(args) -> int:
     strips, conv, block, k = args
-    expose_block(strips, conv, noise_seed=3, block=block, realizations=k)
+    shape = (strips.shape[0], k, strips.shape[1])
+    expose_block(strips, conv, noise_seed=3, block=block, realizations=k,
+                 out=(np.empty(shape, np.uint16), np.empty(shape, np.uint8)))
     return strips.shape[0] * k
 
 
@@ -155,24 +120,6 @@ def compute_only_strips_per_s(strips: np.ndarray, scene, n_blocks: int, k: int) 
     return done / (time.perf_counter() - t0)
 
 
-def normal_ns(n: int = FRAME_BLOCK * 150, repeats: int = 300) -> tuple[float, float]:
-    """ns per deviate: numpy's ziggurat (float32) and the Box-Muller of detector.noise."""
-    rng = np.random.Generator(np.random.SFC64(1))
-    z = np.empty(n, np.float32)
-    out = []
-    for draw in (lambda: rng.standard_normal(out=z, dtype=np.float32),
-                 lambda: standard_normal(rng, n, out=z)):
-        draw()
-        best = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            for _ in range(repeats):
-                draw()
-            best = min(best, (time.perf_counter() - t0) / repeats / n * 1e9)
-        out.append(best)
-    return out[0], out[1]
-
-
 def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
     """Per frame and realization: a SeedSequence, a Generator, Poisson + read noise."""
     det = scene.detector
@@ -184,69 +131,72 @@ def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
         e = rng.poisson(mean_e) + det.read_noise_e * rng.standard_normal(mean_e.size)
         e = np.minimum(e, det.full_well_e)
         dn = np.clip(np.rint(det.bias_dn + e / det.gain_e_per_dn), 0, 2**det.adc_bits - 1)
-        dn.astype(np.uint32)
+        dn.astype(np.uint16)
     return n / (time.perf_counter() - t0)
+
+
+def _row(name: str, rates: list[float], note: str = "") -> str:
+    runs = " ".join(f"{r / 1e6:.2f}" for r in rates)
+    return (f"{name:<44}{max(rates) / 1e6:>8.2f}{statistics.median(rates) / 1e6:>8.2f}  "
+            f"{runs:<18}{note}")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--large", action="store_true",
-                   help="add 1e6 frames x 10 (6.2 GB written per run: past the page cache's "
-                        "dirty limit, so the disk sets the pace)")
+    p.add_argument("--large", action="store_true", help="add 1e6 frames x 10 (1e7 strips)")
     args = p.parse_args(argv)
     scene = replace(load_scene(), {"render.spp": 16})
     strips = StripTracer(scene).render(np.deg2rad(np.linspace(-1.2, 1.2, 97)), np.arange(97))
-    sizes = [(20_000, 5), (200_000, 10)] if not args.quick else [(4_000, 2), (8_000, 2)]
-    if args.large:
-        sizes.append((1_000_000, 10))
-    rows = []
+    codec_set = (20_000, 10) if args.quick else (200_000, 10)
+    large = [(1_000_000, 10)] if args.large else []
+    lines = []
     tmp = Path(tempfile.mkdtemp(prefix="sunstrip-bench-", dir=Path.cwd()))
     try:
-        for n_frames, k in sizes:
+        out = tmp / "codecs"
+        make_dataset(out, codec_set[0], strips, scene)
+        expose_run(out, codec_set[1], DN_CODEC)  # warm-up, untimed
+        n = codec_set[0] * codec_set[1]
+        lines.append(f"DN codecs, {codec_set[0]} frames x {codec_set[1]}, durable "
+                     f"(1e6 strips/s: best, median, every run; bytes per strip on disk)")
+        for codec in DN_CODECS:
+            runs = [expose_run(out, codec_set[1], codec) for _ in range(args.repeats)]
+            per_strip = runs[-1]["bytes"] / n
+            lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs],
+                              f"{per_strip:.1f} B/strip"))
+        shutil.rmtree(out)
+        for n_frames, k in large:
             out = tmp / f"run{n_frames}"
-            _make_dataset(out, n_frames, strips, scene)
-            expose_rates(out, k, True, 1)  # warm-up, untimed
-            for durable in (True, False):
-                rates, size = expose_rates(out, k, durable, args.repeats)
-                label = "durable" if durable else "page cache"
-                rows.append((f"expose {label}, {n_frames} x {k}", rates, _peak_rss_gib(),
-                             size / 2**30))
-            per_strip = size / (n_frames * k)
+            make_dataset(out, n_frames, strips, scene)
+            n = n_frames * k
+            lines.append(f"expose {n_frames} frames x {k}, durable")
+            size = 0
+            for codec in (DN_CODEC, "none"):
+                runs = [expose_run(out, k, codec) for _ in range(args.repeats)]
+                size = max(size, runs[-1]["bytes"])
+                rss = max(r["parent_rss"] for r in runs) / 2**30
+                wrss = max(r["worker_rss"] for r in runs) / 2**30
+                lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs],
+                                  f"{runs[-1]['bytes'] / n:.1f} B/strip, "
+                                  f"{runs[-1]['bytes'] / 2**30:.2f} GiB; peak RSS parent "
+                                  f"{rss:.2f} GiB, worker {wrss:.2f} GiB"))
             disk = disk_rates(tmp, size, args.repeats)
-            rows.append((f"disk write+fsync, {size / 2**30:.2f} GiB",
-                         [r / per_strip for r in disk], float("nan"), size / 2**30))
-            cache = page_cache_rates(tmp, size, args.repeats)
-            rows.append((f"page cache 2 x pwrite, {size / 2**30:.2f} GiB",
-                         [r / per_strip for r in cache], float("nan"), size / 2**30))
+            lines.append(_row(f"  disk write+fsync of {size / 2**30:.2f} GiB (as strips "
+                              "of the uncompressed store)",
+                              [r / (size / n) for r in disk], f"{max(disk) / 2**30:.2f} GiB/s"))
             shutil.rmtree(out)
-        n_blocks = 8 if args.quick else 200
-        rows.append((f"detector only, {n_blocks * FRAME_BLOCK} x 10",
-                     [compute_only_strips_per_s(strips, scene, n_blocks, 10)],
-                     float("nan"), float("nan")))
+        n_blocks = 8 if args.quick else 400
+        lines.append(_row(f"detector alone, 2 processes, {n_blocks * FRAME_BLOCK} x 10",
+                          [compute_only_strips_per_s(strips, scene, n_blocks, 10)]))
         n_base = 2_000 if args.quick else 20_000
-        rows.append((f"baseline loop, {n_base} x 1", [baseline_strips_per_s(strips, scene, n_base)],
-                     float("nan"), float("nan")))
-        zig, bm = normal_ns()
+        lines.append(_row(f"baseline loop, {n_base} x 1", [baseline_strips_per_s(strips, scene,
+                                                                                  n_base)]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print("expose benchmark (strips of 150 pixels; target >= 1e6 strips/s on 2 cores)")
-    print(f"{'contender':<36}{'best /s':>11}{'median /s':>11}{'peak RSS GiB':>14}"
-          f"{'file GiB':>10}  every run (1e6 strips/s)")
-    for name, rates, rss, size in rows:
-        runs = " ".join(f"{r / 1e6:.2f}" for r in rates)
-        print(f"{name:<36}{max(rates):>11.3g}{statistics.median(rates):>11.3g}{rss:>14.3f}"
-              f"{size:>10.3f}  {runs}")
-    print(f"bytes per strip in exposed.exr: {per_strip:.1f}; the disk and page-cache rows "
-          "give their bandwidth in those strips/s")
-    print(f"normal deviates: numpy ziggurat {zig:.2f} ns, Box-Muller {bm:.2f} ns "
-          f"({zig / bm:.1f}x)")
-    largest_durable = rows[4 * (len(sizes) - 1)][1]
-    print(f"speed-up of durable expose (largest set) over the baseline loop: "
-          f"{max(largest_durable) / max(rows[-1][1]):.0f}x")
-    print("peak RSS is the maximum over this process and its worker processes (the render "
-          "of the seed strips included)")
+    print(f"{'':<44}{'best':>8}{'median':>8}  every run (1e6 strips/s)")
+    print("\n".join(lines))
     return 0
 
 

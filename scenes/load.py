@@ -14,7 +14,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from scenes.schema import Scene
+from scenes.schema import Detector, Scene
 
 PRESET_DIR = Path(__file__).resolve().parent
 DEFAULT_PRESET = "feng1987"
@@ -117,9 +117,11 @@ def config_hash(scene: Scene) -> str:
     return _hash(data)
 
 
-def detector_hash(scene: Scene) -> str:
-    """SHA-256 (hex) of the detector parameters (they determine the exposed frames)."""
-    return _hash(scene_inputs(scene)["detector"])
+def detector_hash(scene: Scene | Detector) -> str:
+    """SHA-256 (hex) of the detector parameters (they determine the exposed frames), of a
+    scene's detector or of a detector alone."""
+    detector = scene.detector if isinstance(scene, Scene) else scene
+    return _hash(detector.model_dump(mode="json", exclude_computed_fields=True))
 
 
 def _hash(data: dict) -> str:

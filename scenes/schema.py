@@ -19,18 +19,21 @@ from scenes import optics, sun
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    # no infinity or NaN in any float: each has a finite bound too
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class Lens(_Frozen):
     """Plano-convex cylindrical lens, curved face towards the Sun, cylinder axis along y."""
 
     glass: Literal["N-BK7"] = "N-BK7"
-    focal_length_mm: float = Field(gt=0, description="effective focal length at design wavelength")
+    focal_length_mm: float = Field(gt=0, le=10_000, description="effective focal length at "
+                                   "design wavelength")
     design_wavelength_nm: float = Field(gt=200, lt=2500)
-    aperture_mm: float = Field(gt=0, description="full clear width across the cylinder (x)")
-    center_thickness_mm: float = Field(gt=0)
-    length_mm: float = Field(gt=0, description="extent along the cylinder axis (y)")
+    aperture_mm: float = Field(gt=0, le=1000, description="full clear width across the "
+                               "cylinder (x)")
+    center_thickness_mm: float = Field(gt=0, le=1000)
+    length_mm: float = Field(gt=0, le=10_000, description="extent along the cylinder axis (y)")
     segments: int = Field(ge=64, le=4096, description="mesh facets across the aperture")
     ext_index: float = Field(1.0, ge=1.0, lt=1.1, description="index of the surrounding medium")
 
@@ -92,7 +95,8 @@ class Sun(_Frozen):
     limb_darkening: Literal["neckel_labs", "linear", "uniform"] = "neckel_labs"
     linear_u: float = Field(0.6, ge=0.0, le=1.0, description="coefficient of the linear law")
     wavelength_nm: float = Field(ge=401.97, le=1046.6)
-    spectral_irradiance_1au_w_m2_nm: float = Field(gt=0, description="at normal incidence, 1 AU")
+    spectral_irradiance_1au_w_m2_nm: float = Field(gt=0, le=1000, description="at normal "
+                                                   "incidence, 1 AU")
     sunspot_area_fraction: float = Field(0.0, ge=0, le=0.05, description="a dark spot, area "
                                          "as a fraction of the disc (0: none)")
     sunspot_offset: float = Field(0.5, ge=-0.95, le=0.95, description="the spot's centre, "

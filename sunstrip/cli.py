@@ -45,7 +45,7 @@ def _guarded(fn):
     def wrapper(*args, **kwargs):
         from render.variant import VariantError
         from scenes.load import SceneError
-        from sunstrip.dataset import DatasetError
+        from sunstrip.datasets import DatasetError
 
         try:
             return fn(*args, **kwargs)
@@ -89,12 +89,15 @@ def render(
     seed: Annotated[int | None, typer.Option(help="render seed")] = None,
     variant: Annotated[str | None, typer.Option(
         help="Mitsuba variant: llvm_ad_mono (default) or cuda_ad_mono")] = None,
-    force: Annotated[bool, typer.Option(help="replace a dataset of another config")] = False,
+    force: Annotated[bool, typer.Option(help="render again, replacing the dataset (of "
+                                        "another config too) and what was made from it")]
+    = False,
 ):
     """Render the scene's stage sweep to OUT/frames.exr and OUT/manifest.json."""
     from render.variant import use_variant
     from scenes.load import config_hash, load_scene, replace
-    from sunstrip.render_job import existing_hash, run_render
+    from sunstrip.datasets import rendered_hash
+    from sunstrip.render_job import run_render
 
     scene = load_scene(config)
     updates: dict = {}
@@ -108,7 +111,7 @@ def render(
     if updates:
         scene = replace(scene, updates, source="command line")
     use_variant(variant)
-    if not force and existing_hash(out) == config_hash(scene):
+    if not force and rendered_hash(out) == config_hash(scene):
         console.print(f"{out}: already rendered with this configuration; nothing to do")
         return
     with _progress() as bar:
@@ -130,8 +133,10 @@ def expose(
         help="TOML file whose [detector] keys replace the scene's")] = None,
     workers: Annotated[int | None, typer.Option(help="processes (default: all CPUs)")] = None,
 ):
-    """Turn RUN_DIR/frames.exr into CCD frames in DN: RUN_DIR/exposed.exr."""
-    from sunstrip.expose_job import EXPOSED, read_detector_table, run_expose
+    """Turn RUN_DIR/frames.exr into CCD frames in DN: RUN_DIR/exposed.zarr."""
+    from sunstrip.datasets import EXPOSED
+    from sunstrip.datasets.exposure import store_bytes
+    from sunstrip.expose_job import read_detector_table, run_expose
 
     if realizations < 1:
         raise UsageError(f"--realizations: {realizations} must be >= 1")
@@ -146,14 +151,13 @@ def expose(
         bar.start()
 
     try:
-        manifest = run_expose(run_dir, realizations=realizations, noise_seed=seed, detector=det,
-                              detector_source=str(detector), workers=workers, on_start=start,
-                              progress=lambda n: bar.advance(task, n))
+        info = run_expose(run_dir, realizations=realizations, noise_seed=seed, detector=det,
+                          detector_source=str(detector), workers=workers, on_start=start,
+                          progress=lambda n: bar.advance(task, n))
     finally:
         bar.stop()
-    info = manifest["exposure"]
-    size_mib = (run_dir / EXPOSED).stat().st_size / 2**20
-    console.print(f"wrote {run_dir / EXPOSED} ({manifest['n_frames']} frames x "
+    size_mib = store_bytes(run_dir / EXPOSED) / 2**20
+    console.print(f"wrote {run_dir / EXPOSED} ({info['n_frames']} frames x "
                   f"{realizations} realizations, {size_mib:.1f} MiB, "
                   f"{info['wall_time_s']:.2f} s, {info['strips_per_s']:.3g} strips/s)")
 
@@ -217,7 +221,7 @@ def calibrate(
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
-    from sunstrip.dataset import atomic_write_json
+    from sunstrip.datasets import atomic_write_json, check_outputs
     from sunstrip.reduce_job import run_calibrate
 
     if kind not in ("piecewise_linear", "spline"):
@@ -225,6 +229,7 @@ def calibrate(
     if not segment_arcmin > 0:
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0")
     spec = _spec(estimator, threshold_fraction, threshold)
+    check_outputs(run_dir, "--out", out)
     cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin,
                         channel=channel)
     atomic_write_json(out, cal)
@@ -239,7 +244,8 @@ def calibrate(
 @_guarded
 def reduce(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
-    out: Annotated[Path, typer.Option("--out", help="CSV of angles to write")],
+    out: Annotated[Path, typer.Option("--out", help="CSV of angles to write (and the "
+                                      "Parquet file beside it)")],
     cal: Annotated[Path | None, typer.Option(help="calibration JSON (default: lens model)")]
     = None,
     estimator: Annotated[str | None, typer.Option(
@@ -249,10 +255,14 @@ def reduce(
     threshold: Annotated[float | None, typer.Option(help="fixed threshold (DN)")] = None,
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
 ):
-    """Reduce every strip of RUN_DIR to an angle: OUT.csv (truth, measured, error, flag)."""
+    """Reduce every strip of RUN_DIR to an angle: OUT.csv and OUT.parquet (truth, measured,
+    error, flag)."""
     from centroid.registry import EstimatorSpec
     from sunstrip.reduce_job import load_calibration, run_reduce
 
+    if cal is not None and out.resolve() in (cal.resolve(), cal.resolve().with_suffix(
+            ".parquet")):
+        raise UsageError(f"--out: {out} would overwrite the calibration it reads ({cal})")
     calibration = load_calibration(cal) if cal else None
     if calibration is not None and estimator is None and threshold_fraction is None \
             and threshold is None:
@@ -266,7 +276,7 @@ def reduce(
         raise UsageError(f"--channel: {channel} but the calibration is of channel "
                          f"{calibration.meta.get('channel', 'x')}")
     stats = run_reduce(run_dir, spec, calibration, out, channel)
-    console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}), "
+    console.print(f"wrote {out} and .parquet: {stats['strips']} strips ({stats['source']}), "
                   f"{stats['valid']} valid; error {stats['rms_error_arcsec']:.3f}\" rms, "
                   f"{stats['max_abs_error_arcsec']:.3f}\" max, 3 sigma "
                   f"{stats['three_sigma_arcsec']:.3f}\"")

@@ -14,11 +14,9 @@ import numpy as np
 
 from detector.model import conversion
 from detector.ptc import flat_field_pairs, photon_transfer
-from scenes.load import replace, scene_from_resolved
-from sunstrip.dataset import DatasetError, atomic_write_json
-from sunstrip.expose_job import frame_pieces, open_exposed
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import FRAMES, IRRADIANCE_UNITS, load_dataset
+from scenes.load import replace
+from sunstrip.datasets import Dataset, DatasetError, atomic_write_json, frame_pieces
+from sunstrip.datasets.models import IRRADIANCE_UNITS
 from validation.plots import (
     coupling_figure,
     exposed_figure,
@@ -40,8 +38,15 @@ def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
     (``strips.png``; ``exposed.png`` too once exposed; ``strips_y.png`` and
     ``exposed_y.png`` for a two-axis head's y channel). A two-axis grid is drawn as two
     slices: each channel against its own angle, the other angle nearest to 0."""
-    manifest, frames = load_dataset(run_dir)
-    angles = np.asarray(manifest["stage_angle_deg"])
+    with Dataset.open(run_dir, job="inspect") as ds:
+        return _summary(ds, run_dir)
+
+
+def _summary(ds: Dataset, run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
+    m = ds.manifest
+    manifest, all_frames = m.to_dict(), ds.frames()
+    frames = _finite(all_frames["irradiance"])
+    angles = np.asarray(m.stage_angle_deg)
     scene = manifest["scene"]
     pitch_mm = scene["ccd"]["pitch_um"] * 1e-3
     lit = frames.sum(1) > 0
@@ -57,24 +62,27 @@ def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
         ("band power (mean)", f"{(frames.sum(1) * pitch_mm).mean():.4g} {IRRADIANCE_UNITS} mm"),
         ("centroid range", f"{np.nanmin(cen):.3f} .. {np.nanmax(cen):.3f} px"),
         ("frames without light", str(int((~lit).sum()))),
+        ("non-finite irradiance values", str(m.non_finite_pixels)),
         ("render wall time", f"{manifest['wall_time_s']:.2f} s ({manifest['variant']})"),
         ("versions", ", ".join(f"{k} {v}" for k, v in manifest["versions"].items())),
     ]
     channels = [("x", "", frames, angles, slice(None))]
     if scene["ccd"].get("channels") == "xy":  # the y channel: another CCD, the cross angle
-        frames_y, _ = read_channel(run_dir / FRAMES, "irradiance_y")
-        cross = np.asarray(manifest["cross_angle_deg"])
+        frames_y = _finite(all_frames["irradiance_y"])
+        cross = np.asarray(m.cross_angle_deg)
         # a grid: each channel drawn along its own angle, the other one nearest to 0
         channels = [("x", "", frames, angles, _nearest_zero(cross)),
                     ("y", "_y", frames_y, cross, _nearest_zero(angles))]
         rows.append(("peak irradiance (y)", f"{frames_y.max():.4g} {IRRADIANCE_UNITS}"))
     written = []
-    if "exposure" in manifest:
-        info, det = manifest["exposure"], manifest["exposure"]["detector"]
+    exposure = ds.exposure()
+    if exposure is not None:
+        info = exposure.record.to_dict()
+        det = info["detector"]
         rows += [("exposed", f"{len(frames)} frames x {info['realizations']} realizations, "
                              f"noise seed {info['noise_seed']}, {det['noise_model']} noise")]
         for name, suffix, _, channel_angles, shown in channels:
-            rows += _exposure_rows(run_dir, name, channel_angles, shown, det,
+            rows += _exposure_rows(exposure, run_dir, name, channel_angles, shown, det,
                                    len(channels) > 1, title=scene["name"])
             written.append(run_dir / f"exposed{suffix}.png")
         rows.append(("expose wall time", f"{info['wall_time_s']:.2f} s "
@@ -89,23 +97,30 @@ def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
     return scene["name"], rows, sorted(written)
 
 
+def _finite(frames: np.ndarray) -> np.ndarray:
+    """The frames with non-finite values as 0 (for the summary's sums and figures)."""
+    ok = np.isfinite(frames)
+    return frames if ok.all() else np.where(ok, frames, np.float32(0))
+
+
 def _nearest_zero(other_angle_deg: np.ndarray) -> np.ndarray:
     """Rows of a grid sweep whose other angle is the one nearest to 0 (a 1-D slice)."""
     nearest = other_angle_deg[np.argmin(np.abs(other_angle_deg))]
     return np.flatnonzero(other_angle_deg == nearest)
 
 
-def _exposure_rows(run_dir: Path, channel: str, angles, shown, det: dict, named: bool, *,
-                   title: str) -> list[tuple[str, str]]:
-    _, dn, read_flags = open_exposed(run_dir, channel)
-    n, k = dn.shape[:2]
-    first = np.asarray(dn[:, 0])
+def _exposure_rows(exposure, run_dir: Path, channel: str, angles, shown, det: dict,
+                   named: bool, *, title: str) -> list[tuple[str, str]]:
+    suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
+    r = exposure.record
+    n, k = r.n_frames, r.realizations
+    first = np.empty((n, r.n_pixels), r.dn_dtype)
     flags0, flagged = np.empty(first.shape, np.uint8), 0
-    for f0, f1 in frame_pieces(n, k):  # in pieces: bounded memory
-        piece = read_flags(f0, f1)
+    for f0, f1 in frame_pieces(n, k, r.chunk_frames):  # in pieces: bounded memory
+        first[f0:f1] = exposure.read("dn" + suffix, f0, f1)[:, 0]
+        piece = exposure.read("flags" + suffix, f0, f1)
         flags0[f0:f1] = piece[:, 0]
         flagged += int(np.count_nonzero(piece))
-    suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
     save_figure(exposed_figure(first[shown], flags0[shown], angles[shown],
                                angle_name=_ANGLE_NAMES[channel],
                                title=f"{title}: exposed frames{label} (realization 0)"),
@@ -113,7 +128,7 @@ def _exposure_rows(run_dir: Path, channel: str, angles, shown, det: dict, named:
     return [
         (f"DN range{label}", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit "
                              f"ADC, bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
-        (f"flagged pixels{label}", f"{flagged} of {dn.size}"),
+        (f"flagged pixels{label}", f"{flagged} of {n * k * r.n_pixels}"),
     ]
 
 
@@ -129,11 +144,12 @@ class PtcCheck:
 def photon_transfer_check(run_dir: Path) -> PtcCheck:
     """Photon transfer curve of the dataset's detector (its exposure's, once exposed):
     gain and read noise recovered against configured; draws ``ptc.png``."""
-    manifest, _ = load_dataset(run_dir)
-    scene = scene_from_resolved(manifest["scene"])
-    if "exposure" in manifest:
-        scene = replace(scene, {f"detector.{k}": v for k, v in
-                                manifest["exposure"]["detector"].items()})
+    with Dataset.open(run_dir, job="inspect") as ds:
+        scene = ds.manifest.resolved_scene
+        exposure = ds.exposure()
+        if exposure is not None:
+            scene = replace(scene, {f"detector.{k}": v for k, v in
+                                    exposure.record.detector.items()})
     note = ""
     if scene.detector.noise_model != "physical":
         scene = replace(scene, {"detector.noise_model": "physical"})
@@ -161,11 +177,13 @@ def photon_transfer_check(run_dir: Path) -> PtcCheck:
 def coupling_check(run_dir: Path) -> tuple[dict[str, float], list[Path]]:
     """Worst cross-axis figures (arcsec) of a two-axis render over the grid and within
     :data:`CENTRAL_DEG`; writes ``coupling.json`` and ``coupling.png``."""
-    manifest, frames_x = load_dataset(run_dir)
-    scene = manifest["scene"]
-    if scene["ccd"].get("channels") != "xy":
-        raise DatasetError(f"{run_dir}: not a two-axis render (ccd.channels = \"xy\")")
-    frames_y, _ = read_channel(run_dir / FRAMES, "irradiance_y")
+    with Dataset.open(run_dir, job="coupling") as ds:
+        manifest = ds.manifest.to_dict()
+        scene = manifest["scene"]
+        if scene["ccd"].get("channels") != "xy":
+            raise DatasetError(f"{run_dir}: not a two-axis render (ccd.channels = \"xy\")")
+        frames = ds.frames()
+    frames_x, frames_y = frames["irradiance"], frames["irradiance_y"]
     sweep = scene["sweep"]
     result = coupling_study(
         np.stack([np.asarray(frames_x), np.asarray(frames_y)], axis=1),

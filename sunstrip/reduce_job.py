@@ -1,14 +1,15 @@
 """The ``calibrate`` and ``reduce`` jobs: strips of a run directory to positions to angles.
 
-The strips are the exposed DN frames (``exposed.exr``, all realizations, with their
+The strips are the exposed DN frames (``exposed.zarr``, all realizations, with their
 saturation flags) when the directory has them, else the noise-free irradiance frames.
 Estimators that need a noise-free reference (template, phase) build it from
-``frames.exr``.
+``frames.exr``. Both are read through :class:`sunstrip.datasets.Dataset`, the exposure in
+pieces of whole chunks. A strip holding a non-finite irradiance value gets the flag
+:data:`~sunstrip.datasets.NON_FINITE` and no position.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +18,15 @@ from centroid.angles import position_to_angle
 from centroid.calibration import ARCMIN, Calibration, fit_calibration
 from centroid.estimators import NO_SUN, TRUNCATED, template_from_strips, threshold_centroid
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
-from sunstrip.dataset import DatasetError, atomic_text_writer
-from sunstrip.expose_job import EXPOSED, channel_suffix, frame_pieces, open_exposed
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import FRAMES, load_dataset
+from sunstrip.datasets import (
+    NON_FINITE,
+    AngleTable,
+    Dataset,
+    DatasetError,
+    check_outputs,
+    frame_pieces,
+    read_json,
+)
 
 ARCSEC = ARCMIN / 60
 
@@ -40,30 +46,67 @@ def reference_from_frames(frames: np.ndarray) -> Reference:
     return Reference(template_from_strips(frames[ok], centre), frames[ok][mid], float(centre[mid]))
 
 
+def channel_suffix(channel: str, scene) -> str:
+    """"" for the x channel, "_y" for the y channel of a two-axis dataset (else an error)."""
+    if channel == "x":
+        return ""
+    if channel != "y":
+        raise DatasetError(f"--channel: {channel!r} is not x or y")
+    if scene.ccd.channels != "xy":
+        raise DatasetError("--channel: y needs a two-axis dataset (ccd.channels = \"xy\")")
+    return "_y"
+
+
+def _strip_source(ds: Dataset, suffix: str, frames: np.ndarray):
+    """(source name, realizations K, chunk frames, read(f0, f1) -> (strips (n, K, pixels),
+    flags or None))."""
+    exposure = ds.exposure()
+    if exposure is not None:
+        def read(f0, f1):
+            return (exposure.read("dn" + suffix, f0, f1),
+                    exposure.read("flags" + suffix, f0, f1))
+        return "exposed", exposure.record.realizations, exposure.record.chunk_frames, read
+
+    def read_frames(f0, f1):
+        strips = frames[f0:f1, None, :]
+        bad = ~np.isfinite(strips)
+        if not bad.any():
+            return strips, None
+        return np.where(bad, np.float32(0), strips), bad.astype(np.uint8) * np.uint8(NON_FINITE)
+    return "irradiance", 1, 1, read_frames
+
+
 def measure(out: Path, spec: EstimatorSpec, channel: str = "x"):
     """Positions (n_frames, K) and flags of every strip, the truth angles (rad), the source.
 
     ``channel`` "y" reads a two-axis dataset's y channel, whose truth is the cross angle.
+    Returns the manifest as a dict (its JSON form).
     """
-    manifest, frames = load_dataset(out)
-    suffix = channel_suffix(channel, manifest)
-    if suffix:
-        frames, _ = read_channel(out / FRAMES, "irradiance" + suffix)
-    reference = reference_from_frames(frames) if spec.name in NEEDS_REFERENCE else None
-    if (out / EXPOSED).exists() and "exposure" in manifest:
-        _, dn, flags = open_exposed(out, channel)
-        source = "exposed"
-    else:
-        dn, flags, source = np.asarray(frames)[:, None, :], None, "irradiance"
-    n, k = dn.shape[:2]
-    pos, flag = np.empty((n, k)), np.empty((n, k), np.int64)
-    for f0, f1 in frame_pieces(n, k):  # memory bounded by the piece
-        est = estimate(spec, np.asarray(dn[f0:f1], np.float32),
-                       saturated=None if flags is None else flags(f0, f1), reference=reference)
-        pos[f0:f1], flag[f0:f1] = est.position_px, est.flag
-    key = "cross_angle_deg" if suffix else "stage_angle_deg"
-    truth = np.deg2rad(np.asarray(manifest[key], dtype=np.float64))
-    return manifest, pos, flag, truth, source
+    with Dataset.open(out, job="reduce") as ds:
+        m = ds.manifest
+        suffix = channel_suffix(channel, m.resolved_scene)
+        frames = ds.frames()["irradiance" + suffix]
+        finite = np.isfinite(frames).all(axis=1)
+        reference = (reference_from_frames(frames[finite]) if spec.name in NEEDS_REFERENCE
+                     else None)
+        source, k, chunk, read = _strip_source(ds, suffix, frames)
+        n = m.n_frames
+        pos, flag = np.empty((n, k)), np.empty((n, k), np.int64)
+        for f0, f1 in frame_pieces(n, k, chunk):  # memory bounded by the piece
+            strips, flags = read(f0, f1)
+            bad = None
+            if flags is not None and (flags & NON_FINITE).any():
+                bad = ((flags & NON_FINITE) != 0).any(axis=-1)
+                flags = flags & np.uint8(~NON_FINITE & 0xFF)
+            est = estimate(spec, np.asarray(strips, np.float32), saturated=flags,
+                           reference=reference)
+            pos[f0:f1], flag[f0:f1] = est.position_px, est.flag
+            if bad is not None:
+                flag[f0:f1] |= np.where(bad, NON_FINITE, 0)
+                pos[f0:f1][bad] = np.nan
+        key = "cross_angle_deg" if suffix else "stage_angle_deg"
+        truth = np.deg2rad(np.asarray(getattr(m, key), dtype=np.float64))
+        return m.to_dict(), pos, flag, truth, source
 
 
 def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_linear",
@@ -86,35 +129,27 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
 
 
 def load_calibration(path: Path) -> Calibration:
-    """A calibration JSON file, or DatasetError with one line."""
+    """A calibration JSON file, or DatasetError with one line naming the file and field."""
+    data = read_json(Path(path))
+    if not isinstance(data, dict):
+        kind = "null" if data is None else type(data).__name__
+        raise DatasetError(f"{path}: not a calibration (a JSON {kind}, not an object)")
     try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a calibration JSON file ({exc})") from None
+        cal = Calibration.from_dict(data)
+    except (ValueError, AttributeError, KeyError, TypeError, IndexError) as exc:
+        reason = f"missing key {exc}" if isinstance(exc, KeyError) else " ".join(
+            str(exc).split())
+        raise DatasetError(f"{path}: not a calibration ({reason})") from None
+    estimator = cal.meta.get("estimator")
+    if not isinstance(estimator, dict):
+        raise DatasetError(f"{path}: meta.estimator: missing or not an object")
     try:
-        return Calibration.from_dict(data)
-    except (ValueError, AttributeError) as exc:
-        raise DatasetError(f"{path}: {exc}") from None
-
-
-def _fixed6(values: np.ndarray) -> list[str]:
-    """"%.6f" of each value, "" for NaN."""
-    return ["" if v != v else f"{v:.6f}" for v in values.tolist()]
-
-
-def _csv_lines(f0: int, f1: int, k: int, deg, truth_arcsec, measured_arcsec, err_arcsec, pos,
-               flag) -> list[str]:
-    """The CSV lines of frames f0 .. f1 - 1 (all realizations), column by column."""
-    frame = np.repeat(np.arange(f0, f1), k)
-    cols = [list(map(str, frame.tolist())),
-            list(map(str, np.tile(np.arange(k), f1 - f0).tolist())),
-            [repr(v) for v in deg[frame].tolist()],
-            [f"{v:.6f}" for v in truth_arcsec[frame].tolist()],
-            _fixed6(measured_arcsec[f0:f1].ravel()), _fixed6(err_arcsec[f0:f1].ravel()),
-            _fixed6(pos[f0:f1].ravel()), list(map(str, flag[f0:f1].ravel().tolist()))]
-    return [",".join(row) + "\n" for row in zip(*cols, strict=True)]
+        EstimatorSpec(**estimator)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{path}: meta.estimator: {' '.join(str(exc).split())}") from None
+    if cal.meta.get("channel", "x") not in ("x", "y"):
+        raise DatasetError(f"{path}: meta.channel: {cal.meta.get('channel')!r} is not x or y")
+    return cal
 
 
 COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
@@ -123,7 +158,13 @@ COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_
 
 def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path: Path,
                channel: str = "x") -> dict:
-    """Angles of every strip to ``csv_path``; returns summary statistics (arcsec)."""
+    """Angles of every strip to ``csv_path`` and the Parquet file beside it
+    (``.parquet``); returns summary statistics (arcsec)."""
+    table = Path(csv_path)
+    if table.suffix == ".parquet":
+        raise DatasetError(f"--out: {csv_path} should be the CSV's name; the Parquet file is "
+                           "written beside it")
+    check_outputs(out, "--out", table, table.with_suffix(".parquet"))
     manifest, pos, flag, truth, source = measure(out, spec, channel)
     scene = manifest["scene"]
     if cal is None:
@@ -135,19 +176,25 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
     n, k = pos.shape
     err = (angle - truth[:, None]) / ARCSEC
     deg = np.rad2deg(truth)
-    with atomic_text_writer(csv_path) as f:
-        # the y channel measures the cross angle: its column says so
-        f.write(",".join(COLUMNS if channel == "x" else
-                         ("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
-                + "\n")
+    # the y channel measures the cross angle: its column says so
+    names = COLUMNS if channel == "x" else tuple(
+        "cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS)
+    meta = {"run": str(out), "config_hash": manifest["config_hash"], "source": source,
+            "channel": channel, "estimator": spec.to_dict(),
+            "calibration": "lens model" if cal is None else "calibration table"}
+    with AngleTable(table, names, meta) as writer:
         for f0, f1 in frame_pieces(n, k):
-            f.writelines(_csv_lines(f0, f1, k, deg, truth / ARCSEC, angle / ARCSEC, err, pos,
-                                    flag))
+            frame = np.repeat(np.arange(f0, f1), k)
+            writer.write(dict(zip(names, (
+                frame, np.tile(np.arange(k), f1 - f0), deg[frame], truth[frame] / ARCSEC,
+                angle[f0:f1].ravel() / ARCSEC, err[f0:f1].ravel(), pos[f0:f1].ravel(),
+                flag[f0:f1].ravel()), strict=True)))
     ok = (flag == 0) & np.isfinite(err)
     e = err[ok]
     return {"source": source, "strips": int(n * k), "valid": int(ok.sum()),
             "no_sun": int(((flag & NO_SUN) > 0).sum()),
             "truncated": int(((flag & TRUNCATED) > 0).sum()),
+            "non_finite": int(((flag & NON_FINITE) > 0).sum()),
             "mean_error_arcsec": float(e.mean()) if e.size else float("nan"),
             "rms_error_arcsec": float(np.sqrt(np.mean(e**2))) if e.size else float("nan"),
             "max_abs_error_arcsec": float(np.abs(e).max()) if e.size else float("nan"),

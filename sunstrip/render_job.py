@@ -1,20 +1,17 @@
-"""The ``render`` job on disk: resumable batches, then ``frames.exr`` and ``manifest.json``.
+"""The ``render`` job: resumable batches, then ``frames.exr`` and ``manifest.json``.
 
-Layout of a run directory while rendering::
-
-    DIR/.partial-<hash12>/batch_00003.npy   one finished batch (written atomically)
-    DIR/frames.exr                          written once all batches exist
-    DIR/manifest.json                       written last; then .partial-* is removed
-
-An interrupted run leaves its finished batches; the same command resumes from them.
-Because every frame depends only on (scene, seed, frame index), the result is identical
-to an uninterrupted run.
+Every finished batch goes to the directory's resume area at once (``.partial-<hash12>/``,
+:class:`~sunstrip.datasets.resume.ResumeArea`), and nothing of it is kept in memory; once
+all exist, the frames are assembled from the files (the sweep is held once) and committed
+with the manifest by :meth:`~sunstrip.datasets.Dataset.commit_render`. An interrupted run
+leaves its finished batches; the same command resumes from them. Because every frame
+depends only on (scene, seed, frame index), the result is identical to an uninterrupted
+run.
 """
 
 from __future__ import annotations
 
-import io
-import json
+import contextlib
 import platform
 import shutil
 import time
@@ -28,33 +25,16 @@ from render.variant import describe
 from scenes.load import config_hash, resolved_dict
 from scenes.schema import Scene
 from sunstrip import __version__
-from sunstrip.dataset import DatasetError, atomic_write_bytes, atomic_write_json
-from sunstrip.exr_read import read_channel
-from sunstrip.exr_write import write_exr
-
-FRAMES = "frames.exr"
-MANIFEST = "manifest.json"
-IRRADIANCE_UNITS = "W m^-2 nm^-1"
-UNITS_NOTE = (f"irradiance (x channel), irradiance_y (y channel of a two-axis head): "
-              f"pixel-averaged spectral irradiance on the CCD in {IRRADIANCE_UNITS}; rows: "
-              "frames in manifest stage_angle_deg / cross_angle_deg order; columns: pixel")
-
-
-def existing_hash(out: Path) -> str | None:
-    """Config hash of a finished dataset in ``out`` (manifest and frames agree), else None."""
-    try:
-        manifest = json.loads((out / MANIFEST).read_text())
-        _, attrs = read_channel(out / FRAMES, "irradiance")
-    except (OSError, ValueError, DatasetError):
-        return None
-    h = manifest.get("config_hash")
-    return h if h and attrs.get("sunstrip_config_hash") == h else None
+from sunstrip.datasets import SCHEMA_VERSION, UNITS_NOTE, Dataset, DatasetError
+from sunstrip.datasets.models import IRRADIANCE_UNITS, irradiance_channels
 
 
 def run_render(scene: Scene, out: Path, *, force: bool = False,
                progress: Callable[[int, int], None] | None = None,
                on_start: Callable[[int, int], None] | None = None) -> dict:
     """Render ``scene``'s sweep into ``out``; resume finished batches; return the manifest.
+
+    A complete dataset of the same configuration is left as it is unless ``force``.
 
     Parameters
     ----------
@@ -64,57 +44,34 @@ def run_render(scene: Scene, out: Path, *, force: bool = False,
     Raises
     ------
     DatasetError
-        ``out`` holds a dataset of another configuration and ``force`` is not set.
+        ``out`` holds a dataset of another configuration (or a malformed one) and
+        ``force`` is not set, or another job holds ``out``.
     """
     t0 = time.perf_counter()
     h = config_hash(scene)
-    out.mkdir(parents=True, exist_ok=True)
-    if not force and (out / MANIFEST).exists():
-        try:
-            old = json.loads((out / MANIFEST).read_text()).get("config_hash")
-        except (OSError, ValueError):
-            old = None
-        if old != h:
-            raise DatasetError(f"{out}: holds a dataset of another configuration "
-                               f"(hash {str(old)[:12]}); pass --force to replace it")
-    partial = out / f".partial-{h[:12]}"
-    partial.mkdir(exist_ok=True)
-    angles, cross = scene.sweep.grid_rad()
-    slices = batch_slices(len(angles), scene.render.batch_frames)
-    shape = (2, scene.ccd.n_pixels) if scene.ccd.channels == "xy" else (scene.ccd.n_pixels,)
-    done = {b: strips for b in range(len(slices))
-            if (strips := _load_batch(partial, b, slices[b], shape)) is not None}
-    if on_start:
-        on_start(sum(slices[b].stop - slices[b].start for b in done), len(angles))
-
-    for b, strips in render_batches(scene, angles, cross_angle_rad=cross, skip=done.keys()):
-        buf = io.BytesIO()
-        np.save(buf, strips)
-        atomic_write_bytes(partial / f"batch_{b:05d}.npy", buf.getvalue())
-        done[b] = strips
-        if progress:
-            progress(slices[b].stop - slices[b].start, len(angles))
-
-    frames = np.concatenate([done[b] for b in range(len(slices))])
-    channels = ({"irradiance": frames[:, 0], "irradiance_y": frames[:, 1]}
-                if frames.ndim == 3 else {"irradiance": frames})
-    write_exr(out / FRAMES, channels,
-              {"sunstrip_config_hash": h, "sunstrip_units": UNITS_NOTE,
-               "sunstrip_scene": scene.name})
-    manifest = render_manifest(scene, h, angles, time.perf_counter() - t0, cross)
-    atomic_write_json(out / MANIFEST, manifest)
-    shutil.rmtree(partial, ignore_errors=True)
-    return manifest
-
-
-def _load_batch(partial: Path, b: int, sl: slice, shape: tuple) -> np.ndarray | None:
-    """A finished batch, or None when absent or unreadable (it is then rendered again)."""
-    try:
-        strips = np.load(partial / f"batch_{b:05d}.npy", allow_pickle=False)
-    except (OSError, ValueError):
-        return None
-    ok = strips.dtype == np.float32 and strips.shape == (sl.stop - sl.start, *shape)
-    return strips if ok else None
+    with Dataset.for_render(out, h, force=force) as ds:
+        if not force and ds.manifest is not None and ds.manifest.config_hash == h:
+            with contextlib.suppress(DatasetError):  # damaged frames are rendered again
+                ds.frames()
+                return ds.manifest.to_dict()
+        angles, cross = scene.sweep.grid_rad()
+        slices = batch_slices(len(angles), scene.render.batch_frames)
+        names = irradiance_channels(scene)
+        shape = (len(names), scene.ccd.n_pixels) if len(names) > 1 else (scene.ccd.n_pixels,)
+        area = ds.resume_area(h, slices, shape)
+        done = area.done()
+        if on_start:
+            on_start(sum(slices[b].stop - slices[b].start for b in done), len(angles))
+        for b, strips in render_batches(scene, angles, cross_angle_rad=cross, skip=done):
+            area.save(b, strips)
+            if progress:
+                progress(slices[b].stop - slices[b].start, len(angles))
+        frames = area.assemble(names)
+        manifest = ds.commit_render(
+            frames, render_manifest(scene, h, angles, time.perf_counter() - t0, cross))
+        del frames
+        shutil.rmtree(area.path, ignore_errors=True)
+        return manifest.to_dict()
 
 
 def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float,
@@ -122,6 +79,7 @@ def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float,
     """The manifest of a render: resolved scene, truth angles, provenance, wall time (s)."""
     mitsuba = describe()
     return {
+        "schema_version": SCHEMA_VERSION,
         "kind": "sunstrip.render",
         "config_hash": h,
         "scene": resolved_dict(scene),
@@ -133,8 +91,7 @@ def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float,
         "samples_per_pixel": scene.render.spp,
         "paths_per_frame": scene.render.spp * scene.ccd.n_pixels,
         "seed": scene.render.seed,
-        "channels": {"irradiance": IRRADIANCE_UNITS} | (
-            {"irradiance_y": IRRADIANCE_UNITS} if scene.ccd.channels == "xy" else {}),
+        "channels": dict.fromkeys(irradiance_channels(scene), IRRADIANCE_UNITS),
         "units_note": UNITS_NOTE,
         "variant": mitsuba["variant"],
         "versions": {"sunstrip": __version__, "mitsuba": mitsuba["mitsuba"],
@@ -143,22 +100,3 @@ def render_manifest(scene: Scene, h: str, angles: np.ndarray, wall_s: float,
         "wall_time_s": round(wall_s, 3),
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-
-
-def load_dataset(out: Path) -> tuple[dict, np.ndarray]:
-    """The manifest and the irradiance frames (n, n_pixels) of a rendered run directory.
-
-    The frames are a read-only memory map of ``frames.exr`` (uncompressed files).
-    """
-    try:
-        manifest = json.loads((out / MANIFEST).read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{out / MANIFEST}: missing (is {out} a render output?)") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{out / MANIFEST}: unreadable ({exc})") from None
-    frames, attrs = read_channel(out / FRAMES, "irradiance")
-    if attrs.get("sunstrip_config_hash") != manifest.get("config_hash"):
-        raise DatasetError(f"{out / FRAMES}: config hash does not match {out / MANIFEST}")
-    if frames.shape != (manifest.get("n_frames"), manifest.get("n_pixels")):
-        raise DatasetError(f"{out / FRAMES}: shape {frames.shape} does not match the manifest")
-    return manifest, frames

@@ -22,9 +22,8 @@ from render.sun import disc_model
 from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from scenes.schema import Scene
-from sunstrip.dataset import atomic_write_bytes, atomic_write_json
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import existing_hash, load_dataset, run_render
+from sunstrip.datasets import Dataset, atomic_write_bytes, atomic_write_json, rendered_hash
+from sunstrip.render_job import run_render
 from validation import cases, effects, experiment, summary, tolerances
 from validation.two_axis import coupling_study
 
@@ -95,15 +94,22 @@ def _sweep(scene: Scene, start_deg: float, stop_deg: float, count: int, spp: int
 def cached_run(scene: Scene, cache: Path, label: str) -> Path:
     """The run directory of ``scene`` under ``cache``, rendered once per config hash."""
     out = cache / f"{label}-{config_hash(scene)[:12]}"
-    if existing_hash(out) != config_hash(scene):
+    if rendered_hash(out) != config_hash(scene):
         run_render(scene, out, force=True)
     return out
 
 
+def cached_frames(scene: Scene, cache: Path, label: str) -> dict[str, np.ndarray]:
+    """Every channel of ``scene``'s frames (``irradiance``, ``irradiance_y`` for a two-axis
+    head), each (n, n_pixels), rendered once per hash."""
+    with Dataset.open(cached_run(scene, cache, label)) as ds:
+        return ds.frames()
+
+
 def cached_render(scene: Scene, cache: Path, label: str) -> tuple[np.ndarray, np.ndarray]:
     """Frames (n, n_pixels) and truth angles (rad) of ``scene``, rendered once per hash."""
-    manifest, frames = load_dataset(cached_run(scene, cache, label))
-    return np.asarray(frames), np.deg2rad(np.asarray(manifest["stage_angle_deg"]))
+    with Dataset.open(cached_run(scene, cache, label)) as ds:
+        return ds.frames()["irradiance"], np.deg2rad(np.asarray(ds.manifest.stage_angle_deg))
 
 
 def run_reproduce(preset: str, out: Path, *, quick: bool = False,
@@ -170,9 +176,8 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     two = replace(_sweep(scene, sw.start_deg, sw.stop_deg, m2, plan.sweep_spp, seed + 7), {
         "ccd.channels": "xy", "sweep.cross_start_deg": sw.start_deg,
         "sweep.cross_stop_deg": sw.stop_deg, "sweep.cross_count": m2})
-    two_out = cached_run(two, cache, "two-axis")
-    two_x, _ = read_channel(two_out / "frames.exr", "irradiance")
-    two_y, _ = read_channel(two_out / "frames.exr", "irradiance_y")
+    two_frames = cached_frames(two, cache, "two-axis")
+    two_x, two_y = two_frames["irradiance"], two_frames["irradiance_y"]
     stage2, cross2 = two.sweep.grid_rad()
     coupling = coupling_study(np.stack([np.asarray(two_x), np.asarray(two_y)], axis=1), stage2,
                               cross2, count=m2, cross_count=m2,

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from scenes.load import scene_from_dict, scene_inputs
-from sunstrip.dataset import atomic_write_bytes, atomic_write_json
+from sunstrip.datasets import atomic_write_bytes, atomic_write_json
 from validation.trade_schema import Plan, Point, Settings, plan_study, point_hash
 
 #: Worker processes: one BLAS / OpenMP thread each (Dr.Jit is capped in render.workers).

@@ -45,3 +45,39 @@ def test_one_module_sets_the_variant():
 @pytest.mark.parametrize("path", _modules("centroid"), ids=lambda p: str(p.relative_to(ROOT)))
 def test_centroid_does_no_file_io(path):
     assert not _imports(path) & {"os", "io", "pathlib", "OpenEXR", "json", "shutil"}
+
+
+JOBS = sorted(p for p in (ROOT / "sunstrip").glob("*.py"))
+STORAGE = {"OpenEXR", "zarr", "numcodecs"}
+
+
+@pytest.mark.parametrize("path", _modules("detector", "render"),
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_physics_layers_do_not_reach_up(path):
+    assert not _imports(path) & {"sunstrip", "validation", "centroid", "typer", "rich"}
+
+
+@pytest.mark.parametrize("path", _modules("sunstrip/datasets"),
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_datasets_package_sits_below_the_jobs(path):
+    tree = ast.parse(path.read_text())
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    upper = {m for m in modules if m.startswith("sunstrip.") and not m.startswith(
+        "sunstrip.datasets")}
+    assert not upper, f"imports jobs or the CLI: {upper}"
+    assert not _imports(path) & (MITSUBA | {"render", "typer", "rich"})
+
+
+@pytest.mark.parametrize("path", JOBS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_jobs_reach_files_only_through_the_datasets_package(path):
+    assert not _imports(path) & STORAGE
+    # no job reads another job's files with its own parser
+    assert "json.loads(" not in path.read_text() or path.name == "trade_job.py"
+
+
+def test_only_the_datasets_package_stores_run_directories():
+    users = {p.relative_to(ROOT).as_posix() for p in _modules(
+        "sunstrip", "scenes", "render", "detector", "centroid", "validation")
+        if _imports(p) & STORAGE}
+    assert users and all(u.startswith("sunstrip/datasets/") for u in users), users

@@ -2,16 +2,29 @@
 
 import numpy as np
 import pytest
+import xarray as xr
 from typer.testing import CliRunner
 
 from detector.model import FULL_WELL, conversion
 from detector.noise import FRAME_BLOCK, expose_frames
-from scenes.load import replace, scene_from_resolved
+from scenes.load import replace
+from sunstrip import open_dataset
 from sunstrip.cli import app
-from sunstrip.expose_job import load_exposed
-from sunstrip.render_job import load_dataset
+from sunstrip.datasets import Dataset
+from sunstrip.expose_job import run_expose
 
 runner = CliRunner()
+
+
+def load_exposed(out, channel=""):
+    """Exposure record, DN and flags (numpy) of a run directory."""
+    with open_dataset(out) as ds:
+        return (ds.attrs, ds[f"dn{channel}"].values, ds[f"flags{channel}"].values)
+
+
+def load_frames(out):
+    with Dataset.open(out) as ds:
+        return ds.manifest, ds.frames()["irradiance"]
 
 
 @pytest.fixture(scope="module")
@@ -31,10 +44,10 @@ def _expose(out, *args):
 def test_expose_writes_dn_frames_and_updates_the_manifest(rendered):
     result = _expose(rendered, "--realizations", "3", "--seed", "9")
     assert result.exit_code == 0, result.output
-    manifest, dn, flags = load_exposed(rendered)
+    info, dn, flags = load_exposed(rendered)
     n = FRAME_BLOCK + 45
     assert dn.shape == (n, 3, 150) and flags.shape == (n, 3, 150)
-    info = manifest["exposure"]
+    assert dn.dtype == np.uint16 and flags.dtype == np.uint8  # 12-bit ADC: 2 bytes
     assert info["realizations"] == 3 and info["noise_seed"] == 9
     assert info["detector"]["prnu_sigma"] == 0.1 and info["detector"]["sensor_seed"] == 1987
     assert dn.max() <= 4095 and dn.min() >= 0
@@ -43,14 +56,27 @@ def test_expose_writes_dn_frames_and_updates_the_manifest(rendered):
     assert frames_mid.max() > 2000 and np.median(frames_mid) < 100
 
 
-def test_expose_is_reproducible_and_worker_independent(rendered):
+def test_expose_is_bit_identical_for_any_workers_and_chunking(rendered):
     assert _expose(rendered, "--seed", "4", "--realizations", "2").exit_code == 0
-    first = (rendered / "exposed.exr").read_bytes()
-    assert _expose(rendered, "--seed", "4", "--realizations", "2",
-                   "--workers", "1").exit_code == 0
-    assert (rendered / "exposed.exr").read_bytes() == first
+    first = load_exposed(rendered)
+    for workers, blocks in ((1, None), (2, 1), (1, 1), (2, 3)):
+        run_expose(rendered, realizations=2, noise_seed=4, workers=workers,
+                   chunk_blocks=blocks)
+        info, dn, flags = load_exposed(rendered)
+        if blocks:
+            assert info["chunk_frames"] == blocks * FRAME_BLOCK
+        assert np.array_equal(dn, first[1]) and np.array_equal(flags, first[2])
     assert _expose(rendered, "--seed", "5", "--realizations", "2").exit_code == 0
-    assert (rendered / "exposed.exr").read_bytes() != first
+    assert not np.array_equal(load_exposed(rendered)[1], first[1])
+
+
+def test_the_store_opens_with_plain_xarray(rendered):
+    assert _expose(rendered, "--seed", "4", "--realizations", "2").exit_code == 0
+    ds = xr.open_zarr(rendered / "exposed.zarr")
+    assert ds["dn"].dims == ("frame", "realization", "pixel") and ds["dn"].dtype == np.uint16
+    assert ds["flags"].dtype == np.uint8 and ds["stage_angle_deg"].attrs["units"] == "deg"
+    assert ds.attrs["detector_hash"] and ds.attrs["noise_seed"] == 4
+    assert np.array_equal(ds["dn"].values, load_exposed(rendered)[1])
 
 
 def test_streamed_frames_equal_the_in_memory_detector_and_flags_survive(rendered, tmp_path):
@@ -58,10 +84,9 @@ def test_streamed_frames_equal_the_in_memory_detector_and_flags_survive(rendered
     det.write_text("[detector]\nfull_well_e = 9000.0\n")  # the band's peak (~1e4 e-) saturates
     assert _expose(rendered, "--detector", str(det), "--seed", "6",
                    "--realizations", "3").exit_code == 0
-    manifest, dn, flags = load_exposed(rendered)
-    _, frames = load_dataset(rendered)
-    scene = scene_from_resolved(manifest["scene"])
-    scene = replace(scene, {"detector.full_well_e": 9000.0})
+    _, dn, flags = load_exposed(rendered)
+    manifest, frames = load_frames(rendered)
+    scene = replace(manifest.resolved_scene, {"detector.full_well_e": 9000.0})
     conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
     want_dn, want_flags = expose_frames(np.asarray(frames), conv, noise_seed=6, realizations=3)
     assert np.array_equal(dn, want_dn) and np.array_equal(flags, want_flags)
@@ -78,8 +103,8 @@ def test_detector_file_replaces_the_scenes_detector(rendered, tmp_path):
     det.write_text("[detector]\ngain_e_per_dn = 2.5\n")
     result = _expose(rendered, "--detector", str(det))
     assert result.exit_code == 0, result.output
-    manifest, _, _ = load_exposed(rendered)
-    assert manifest["exposure"]["detector"]["gain_e_per_dn"] == 2.5
+    info, _, _ = load_exposed(rendered)
+    assert info["detector"]["gain_e_per_dn"] == 2.5
 
 
 @pytest.mark.parametrize(("content", "needle"), [
@@ -137,24 +162,27 @@ def test_inspect_shows_exposure_and_draws_the_ptc(rendered):
         assert (rendered / name).read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("damage", ["truncated", "flags_chunk", "not_exr"])
-def test_damaged_exposed_file_is_one_line_for_its_readers(rendered, tmp_path, damage):
+@pytest.mark.parametrize("damage", ["flags_chunk", "missing_chunk", "not_zarr"])
+def test_damaged_exposure_is_one_line_for_its_readers(rendered, tmp_path, damage):
     import shutil
 
     assert _expose(rendered, "--realizations", "2").exit_code == 0
     run = tmp_path / damage
     shutil.copytree(rendered, run)
-    exposed = run / "exposed.exr"
-    data = bytearray(exposed.read_bytes())
-    if damage == "truncated":
-        data = data[: len(data) // 2]
-    elif damage == "flags_chunk":
-        data[-5] ^= 0xFF  # inside the last deflated chunk of the flags part
+    store = run / "exposed.zarr"
+    if damage == "flags_chunk":
+        chunk = store / "flags" / "c.0.0.0"
+        data = bytearray(chunk.read_bytes())
+        data[-5] ^= 0xFF  # inside the checksum or the compressed flags
+        chunk.write_bytes(bytes(data))
+    elif damage == "missing_chunk":
+        (store / "dn" / "c.0.0.0").unlink()
     else:
-        data = bytearray(b"not an exr")
-    exposed.write_bytes(bytes(data))
-    for args in (["inspect", str(run)], ["calibrate", str(run), "--out", str(tmp_path / "c.json")]):
+        shutil.rmtree(store)
+        store.write_text("not a store")
+    for args in (["inspect", str(run)], ["calibrate", str(run), "--out", str(tmp_path / "c.json")],
+                 ["reduce", str(run), "--out", str(tmp_path / "a.csv")]):
         result = runner.invoke(app, args)
         assert result.exit_code == 2, result.output
         text = result.output.strip()
-        assert "exposed.exr" in text and len(text.splitlines()) == 1 and "Traceback" not in text
+        assert "exposed.zarr" in text and len(text.splitlines()) == 1 and "Traceback" not in text

@@ -4,10 +4,12 @@ import csv
 import json
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from sunstrip.cli import app
+from sunstrip.datasets.angles import read_parquet_metadata
 
 runner = CliRunner()
 
@@ -49,6 +51,10 @@ def test_noise_free_calibration_makes_the_error_small(run, tmp_path):
     assert truth[0] == pytest.approx(-3600.0)
     table = np.genfromtxt(out, delimiter=",", names=True)
     assert table["error_arcsec"].shape == (241,)
+    parquet = pq.read_table(out.with_suffix(".parquet"))
+    assert parquet.column_names == list(rows[0]) and parquet.num_rows == 241
+    np.testing.assert_allclose(parquet["truth_arcsec"].to_numpy(), truth, atol=5e-7)
+    assert read_parquet_metadata(out.with_suffix(".parquet"))["source"] == "irradiance"
 
     lens = tmp_path / "lens.csv"
     assert runner.invoke(app, ["reduce", str(run), "--out", str(lens)]).exit_code == 0
@@ -73,13 +79,13 @@ def test_exposed_data_and_other_estimators(run, tmp_path):
 
 
 def test_reduce_in_small_pieces_writes_the_same_file(run, tmp_path, monkeypatch):
-    import sunstrip.expose_job as job
+    import sunstrip.datasets.view as view
 
     assert runner.invoke(app, ["expose", str(run), "--realizations", "3",
                                "--detector", str(_small_well(tmp_path))]).exit_code == 0
     whole = tmp_path / "whole.csv"
     assert runner.invoke(app, ["reduce", str(run), "--out", str(whole)]).exit_code == 0
-    monkeypatch.setattr(job, "CHUNK_STRIPS", 7)  # 2 frames x 3 realizations a piece
+    monkeypatch.setattr(view, "CHUNK_STRIPS", 7)  # one chunk a piece
     pieces = tmp_path / "pieces.csv"
     assert runner.invoke(app, ["reduce", str(run), "--out", str(pieces)]).exit_code == 0
     a, b = _rows(whole), _rows(pieces)
@@ -119,10 +125,11 @@ def test_two_axis_dataset_reduces_both_channels(tmp_path):
                                  "--angles-deg", "-0.9:0.9:37"])
     assert result.exit_code == 0, result.output
     assert runner.invoke(app, ["expose", str(out), "--realizations", "2"]).exit_code == 0
-    from sunstrip.expose_job import load_exposed
+    from sunstrip import open_dataset
 
-    _, dn_x, _ = load_exposed(out, "x")
-    _, dn_y, _ = load_exposed(out, "y")
+    with open_dataset(out) as ds:
+        dn_x, dn_y = ds["dn"].values, ds["dn_y"].values
+        assert ds["irradiance_y"].shape == (37 * 31, 150)
     assert dn_x.shape == dn_y.shape and not np.array_equal(dn_x, dn_y)
     result = runner.invoke(app, ["inspect", str(out)])
     assert result.exit_code == 0, result.output
@@ -152,17 +159,17 @@ def test_two_axis_dataset_reduces_both_channels(tmp_path):
 
 
 def test_csv_lines_format_every_column_and_leave_nan_empty():
-    from sunstrip.reduce_job import _csv_lines
+    from sunstrip.datasets.angles import csv_lines
+    from sunstrip.reduce_job import COLUMNS
 
-    deg = np.array([0.1, -0.25])
+    deg = np.array([0.1, 0.1, -0.25, -0.25])
     truth = deg * 3600
-    measured = np.array([[360.0000004, np.nan], [-900.5, -899.25]])
-    err = measured - truth[:, None]
-    pos = np.array([[74.5, np.nan], [60.125, 60.0]])
-    flag = np.array([[0, 1], [0, 2]])
-    lines = _csv_lines(0, 2, 2, deg, truth, measured, err, pos, flag)
+    measured = np.array([360.0000004, np.nan, -900.5, -899.25])
+    lines = csv_lines(dict(zip(COLUMNS, (
+        np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1]), deg, truth, measured,
+        measured - truth, np.array([74.5, np.nan, 60.125, 60.0]), np.array([0, 1, 0, 2])),
+        strict=True)))
     assert lines == ["0,0,0.1,360.000000,360.000000,0.000000,74.500000,0\n",
                      "0,1,0.1,360.000000,,,,1\n",
                      "1,0,-0.25,-900.000000,-900.500000,-0.500000,60.125000,0\n",
                      "1,1,-0.25,-900.000000,-899.250000,0.750000,60.000000,2\n"]
-    assert _csv_lines(1, 2, 2, deg, truth, measured, err, pos, flag) == lines[2:]

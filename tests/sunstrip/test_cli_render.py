@@ -4,13 +4,13 @@ import json
 import tomllib
 
 import numpy as np
+import OpenEXR
 import pytest
 from typer.testing import CliRunner
 
 import sunstrip.render_job as job
 from scenes.load import PRESET_DIR, config_hash, load_scene
 from sunstrip.cli import app
-from sunstrip.dataset import read_strips_exr
 
 runner = CliRunner()
 
@@ -36,8 +36,9 @@ def test_render_writes_frames_and_manifest(tmp_path):
     out = tmp_path / "run"
     result = runner.invoke(app, ["render", str(cfg), "--out", str(out)])
     assert result.exit_code == 0, result.output
-    channels, attrs = read_strips_exr(out / "frames.exr")
-    frames = channels["irradiance"]
+    exr = OpenEXR.File(str(out / "frames.exr"), separate_channels=True)  # the library alone
+    attrs = exr.header()
+    frames = exr.channels()["irradiance"].pixels
     assert frames.shape == (13, 150) and frames.dtype == np.float32
     manifest = json.loads((out / "manifest.json").read_text())
     assert attrs["sunstrip_config_hash"] == manifest["config_hash"] == config_hash(load_scene(cfg))
@@ -46,7 +47,8 @@ def test_render_writes_frames_and_manifest(tmp_path):
     assert manifest["samples_per_pixel"] == 8 and manifest["seed"] == 3
     assert set(manifest["versions"]) >= {"sunstrip", "mitsuba", "drjit"}
     assert manifest["scene"]["lens"]["radius_mm"] > 0 and manifest["wall_time_s"] > 0
-    assert not list(out.glob(".partial-*"))
+    assert manifest["schema_version"] == 2 and manifest["frames_crc32"] >= 0
+    assert not list(out.glob(".partial-*")) and not list(out.glob(".*.tmp"))
 
     again = runner.invoke(app, ["render", str(cfg), "--out", str(out)])
     assert again.exit_code == 0 and "nothing to do" in again.output

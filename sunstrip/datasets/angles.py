@@ -1,0 +1,112 @@
+"""The reduced angles: ``angles.csv`` and ``angles.parquet``, one row per strip.
+
+Both are written piece by piece (bounded memory) to temporaries and renamed into place
+together at the end; the Parquet file carries the CSV's columns with their types and the
+reduction's description (run, config hash, source, estimator) as key-value metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sunstrip.datasets.files import (
+    fsync_directory,
+    remove_path,
+    remove_stale_temps,
+    temp_path,
+)
+
+INTEGER_COLUMNS = ("frame", "realization", "flag")
+EXACT_COLUMNS = ("stage_angle_deg", "cross_angle_deg")
+"""Columns written with every digit (repr), the others with 6 decimals ("" for NaN)."""
+
+
+def _text(name: str, values: np.ndarray) -> list[str]:
+    if name in INTEGER_COLUMNS:
+        return list(map(str, values.tolist()))
+    if name in EXACT_COLUMNS:
+        return [repr(v) for v in values.tolist()]
+    return ["" if v != v else f"{v:.6f}" for v in values.tolist()]
+
+
+def csv_lines(columns: dict[str, np.ndarray]) -> list[str]:
+    """The CSV lines of one piece (every column the same length), column by column."""
+    cols = [_text(name, np.asarray(v)) for name, v in columns.items()]
+    return [",".join(row) + "\n" for row in zip(*cols, strict=True)]
+
+
+class AngleTable:
+    """A writer of the angle table as CSV and Parquet (a context manager).
+
+    Parameters
+    ----------
+    csv_path : the CSV to write; the Parquet file goes beside it (``.parquet``)
+    names : the column names, in order
+    metadata : the Parquet file's key-value metadata (dicts become JSON)
+    """
+
+    def __init__(self, csv_path: Path, names: tuple[str, ...], metadata: dict[str, str]):
+        self.csv_path = Path(csv_path)
+        self.parquet_path = parquet_path(self.csv_path)
+        self.names = names
+        for target in (self.csv_path, self.parquet_path):
+            remove_stale_temps(target.parent, target.name)
+        self._tmp_csv, self._tmp_parquet = temp_path(self.csv_path), temp_path(self.parquet_path)
+        types = [pa.int64() if n in INTEGER_COLUMNS else pa.float64() for n in names]
+        schema = pa.schema(list(zip(names, types, strict=True)),
+                           metadata=describe(metadata))
+        self._csv = open(self._tmp_csv, "x", encoding="utf-8", newline="")
+        self._parquet = pq.ParquetWriter(self._tmp_parquet, schema)
+        self._csv.write(",".join(names) + "\n")
+
+    def write(self, columns: dict[str, np.ndarray]) -> None:
+        """Append rows: one array per column, in :attr:`names` order."""
+        if tuple(columns) != self.names:
+            raise ValueError(f"columns {tuple(columns)}, expected {self.names}")
+        self._csv.writelines(csv_lines(columns))
+        self._parquet.write_table(pa.table({n: np.asarray(v) for n, v in columns.items()},
+                                           schema=self._parquet.schema))
+
+    def __enter__(self) -> AngleTable:
+        return self
+
+    def __exit__(self, kind, *exc) -> None:
+        try:
+            self._parquet.close()
+            self._csv.flush()
+            os.fsync(self._csv.fileno())
+            self._csv.close()
+            if kind is None:
+                for tmp in (self._tmp_parquet, self._tmp_csv):
+                    with open(tmp, "rb") as f:
+                        os.fsync(f.fileno())
+                os.replace(self._tmp_parquet, self.parquet_path)
+                os.replace(self._tmp_csv, self.csv_path)
+                fsync_directory(self.csv_path.parent)
+        finally:
+            self._csv.close()
+            remove_path(self._tmp_csv)
+            remove_path(self._tmp_parquet)
+
+
+def parquet_path(csv_path: Path) -> Path:
+    """The Parquet file beside a CSV: the same name, suffix ``.parquet``."""
+    return Path(csv_path).with_suffix(".parquet")
+
+
+def read_parquet_metadata(path: Path) -> dict[str, str]:
+    """The key-value metadata of an angle table's Parquet file (for tests and users)."""
+    meta = pq.read_schema(path).metadata or {}
+    return {k.decode(): v.decode() for k, v in meta.items() if not k.startswith(b"ARROW")}
+
+
+def describe(meta: dict) -> dict[str, str]:
+    """Metadata values as strings (dicts as JSON)."""
+    return {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+            for k, v in meta.items()}

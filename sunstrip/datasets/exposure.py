@@ -1,0 +1,240 @@
+"""``exposed.zarr``: the exposures, a Zarr v3 store laid out by xarray.
+
+Variables (one pair per CCD channel; the y channel's names end in ``_y``)::
+
+    dn(frame, realization, pixel)      uint16 ADC output (uint32 for an ADC > 16 bits)
+    flags(frame, realization, pixel)   uint8 bits: FLAG_BITS
+    stage_angle_deg(frame), cross_angle_deg(frame)   coordinates, the truth
+
+and the exposure record (:class:`~sunstrip.datasets.models.Exposure`) as the store's
+attributes. Chunks are whole frame blocks of the noise streams (``chunk_frames``, a
+multiple of :data:`detector.noise.FRAME_BLOCK`) x all realizations x all pixels, so every
+chunk is one worker's own piece of work and the values do not depend on the chunking or
+the number of workers. Every chunk is written (none is left to the fill value) and ends
+in a CRC-32C (Zarr's ``crc32c`` codec), so a missing or damaged chunk is an error when it
+is read, never silently wrong data. The metadata is consolidated (one read to open).
+
+Codecs, measured by ``benchmarks/expose.py`` (see docs/benchmarks.md): DN go through
+Blosc LZ4 with byte shuffle; flags (almost all zero) through Blosc LZ4 with bit shuffle.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import zarr
+from zarr.codecs import BloscCodec, BloscShuffle, Crc32cCodec
+
+from detector.model import ADC_HIGH, ADC_LOW, FULL_WELL
+from sunstrip.datasets.files import DatasetError, fsync_tree, one_line
+from sunstrip.datasets.models import CHANNEL_SUFFIX, Exposure, parse_exposure
+
+NON_FINITE = 8
+"""Flag bit of a pixel whose irradiance was NaN or infinite (its DN are those of zero
+irradiance); reduce gives a strip holding one the same bit, and no angle."""
+FLAG_BITS = {"full_well": FULL_WELL, "adc_high": ADC_HIGH, "adc_low": ADC_LOW,
+             "non_finite_irradiance": NON_FINITE}
+DIMS = ("frame", "realization", "pixel")
+CHUNK_BYTES = 4 << 20
+"""DN bytes aimed at per chunk (a multiple of whole frame blocks, at least one)."""
+DN_CODECS = {
+    "none": None,
+    "lz4-shuffle": {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.shuffle},
+    "lz4-bitshuffle": {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.bitshuffle},
+    "zstd1-bitshuffle": {"cname": "zstd", "clevel": 1, "shuffle": BloscShuffle.bitshuffle},
+}
+"""The DN compressors ``benchmarks/expose.py`` compares (Blosc; every one + crc32c)."""
+DN_CODEC = "lz4-shuffle"
+FLAGS_CODEC = {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.bitshuffle}
+_ARRAY_CONFIG = {"write_empty_chunks": True}
+"""Write every chunk: a chunk equal to the fill value is not left out (so a missing chunk
+file is damage), and the costly comparison with the fill value is skipped."""
+
+
+def variable_names(channels: list[str]) -> list[str]:
+    """dn, flags (and dn_y, flags_y) for the CCD channels ["x"] or ["x", "y"]."""
+    return [f"{v}{CHANNEL_SUFFIX[c]}" for c in channels for v in ("dn", "flags")]
+
+
+def chunk_frames_for(realizations: int, n_pixels: int, itemsize: int, frame_block: int,
+                     blocks: int | None = None) -> int:
+    """Frames per chunk: ``blocks`` frame blocks, by default as many as fill about
+    :data:`CHUNK_BYTES` of DN (at least one)."""
+    if blocks is None:
+        blocks = max(1, round(CHUNK_BYTES / (frame_block * realizations * n_pixels * itemsize)))
+    return blocks * frame_block
+
+
+def _codecs(name: str, dtype: np.dtype, dn_codec: str) -> list:
+    spec = FLAGS_CODEC if name.startswith("flags") else DN_CODECS[dn_codec]
+    blosc = [] if spec is None else [BloscCodec(typesize=np.dtype(dtype).itemsize, **spec)]
+    return [*blosc, Crc32cCodec()]
+
+
+def codec_note(dn_codec: str) -> str:
+    """The codecs of a store, in words (the exposure record's ``codec``)."""
+    return f"dn: {dn_codec} + crc32c; flags: lz4-bitshuffle + crc32c"
+
+
+def create_store(path: Path, *, n_frames: int, realizations: int, n_pixels: int,
+                 channels: list[str], dn_dtype: str, chunk_frames: int,
+                 stage_angle_deg: np.ndarray, cross_angle_deg: np.ndarray,
+                 dn_codec: str = DN_CODEC) -> None:
+    """Lay out an empty store at ``path`` (a temporary): the arrays' metadata and the
+    coordinates, through xarray; the chunks are written by :class:`ChunkWriter`."""
+    import dask.array as da
+
+    shape = (n_frames, realizations, n_pixels)
+    chunks = (chunk_frames, realizations, n_pixels)
+    data, encoding = {}, {}
+    for name in variable_names(channels):
+        dtype = np.dtype(np.uint8 if name.startswith("flags") else dn_dtype)
+        attrs = ({"long_name": "pixel flags", "flag_masks": list(FLAG_BITS.values()),
+                  "flag_meanings": " ".join(FLAG_BITS)} if name.startswith("flags")
+                 else {"long_name": "ADC output", "units": "DN"})
+        data[name] = (DIMS, da.zeros(shape, dtype=dtype, chunks=chunks), attrs)
+        encoding[name] = {"chunks": chunks, "compressors": _codecs(name, dtype, dn_codec),
+                          "chunk_key_encoding": {"name": "default", "separator": "."},
+                          "_FillValue": None}
+    coords = {"stage_angle_deg": ("frame", np.asarray(stage_angle_deg, np.float64),
+                                  {"units": "deg", "long_name": "stage angle (truth)"}),
+              "cross_angle_deg": ("frame", np.asarray(cross_angle_deg, np.float64),
+                                  {"units": "deg", "long_name": "cross angle (truth)"})}
+    with _quiet():
+        xr.Dataset(data, coords=coords).to_zarr(path, mode="w-", compute=False, zarr_format=3,
+                                                 consolidated=True, write_empty_chunks=True,
+                                                 encoding=encoding)
+
+
+class _quiet(warnings.catch_warnings):
+    """Zarr warns that consolidated metadata is not in the v3 specification (xarray reads
+    it; other readers fall back to the arrays' own metadata)."""
+
+    def __enter__(self):
+        out = super().__enter__()
+        warnings.filterwarnings("ignore", message="Consolidated metadata")
+        return out
+
+
+class ChunkWriter:
+    """One process's writer of whole chunks into a store laid out by :func:`create_store`.
+
+    ``write(first_frame, arrays)`` encodes and writes the chunk starting at
+    ``first_frame`` of each named array and, when ``durable``, fsyncs its file.
+    """
+
+    def __init__(self, path: Path, names: list[str], *, durable: bool):
+        self.path = Path(path)
+        self.durable = durable
+        self.arrays = {n: zarr.open_array(self.path / n, mode="r+").with_config(_ARRAY_CONFIG)
+                       for n in names}
+
+    def write(self, first_frame: int, arrays: dict[str, np.ndarray]) -> None:
+        for name, values in arrays.items():
+            target = self.arrays[name]
+            step = target.chunks[0]
+            if first_frame % step or not (len(values) == step or
+                                          first_frame + len(values) == target.shape[0]):
+                raise ValueError(f"{name}: frames {first_frame} + {len(values)} are not one "
+                                 f"chunk of {step}")
+            target[first_frame:first_frame + len(values)] = values
+            if self.durable:
+                key = target.metadata.encode_chunk_key((first_frame // step, 0, 0))
+                fd = os.open(self.path / name / key, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+
+
+def finish_store(path: Path, record: Exposure, *, durable: bool) -> None:
+    """Write the exposure record as the store's attributes, consolidate the metadata and,
+    when ``durable``, fsync every file and directory of the store."""
+    with _quiet():
+        group = zarr.open_group(path, mode="r+")
+        group.attrs.update(record.to_dict())
+        zarr.consolidate_metadata(path)
+    if durable:
+        fsync_tree(path)
+
+
+class ExposureReader:
+    """A checked, open exposure store: its record, its arrays by name, pieces of them.
+
+    Raises
+    ------
+    DatasetError
+        (from the constructor) the store is missing or unreadable, its record malformed,
+        or its arrays not what the record says; (from :meth:`read`) a chunk is damaged.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        try:
+            with _quiet():
+                group = zarr.open_group(self.path, mode="r", use_consolidated=True)
+                attrs = dict(group.attrs)
+        except FileNotFoundError:
+            raise DatasetError(f"{self.path}: missing or not a Zarr store") from None
+        except Exception as exc:
+            raise DatasetError(f"{self.path}/zarr.json: unreadable ({one_line(exc)})") from None
+        self.record = parse_exposure(attrs, f"{self.path} (attributes)")
+        r = self.record
+        shape = (r.n_frames, r.realizations, r.n_pixels)
+        self.arrays = {}
+        for name in variable_names(r.channels):
+            dtype = np.dtype("uint8" if name.startswith("flags") else r.dn_dtype)
+            try:
+                array = group[name]
+            except KeyError:
+                raise DatasetError(f"{self.path}/{name}: missing") from None
+            if (not isinstance(array, zarr.Array) or array.shape != shape
+                    or array.dtype != dtype or array.chunks != (r.chunk_frames, *shape[1:])):
+                raise DatasetError(f"{self.path}/{name}: not {dtype} {shape} in chunks of "
+                                   f"{r.chunk_frames} frames")
+            n_chunks = -(-r.n_frames // r.chunk_frames)
+            try:
+                found = sum(e.name.startswith("c.") for e in os.scandir(self.path / name))
+            except OSError as exc:
+                raise DatasetError(f"{self.path}/{name}: {one_line(exc)}") from None
+            if found != n_chunks:
+                raise DatasetError(f"{self.path}/{name}: {found} chunk files of {n_chunks} "
+                                   "(damaged or cut short)")
+            self.arrays[name] = array
+
+    def read(self, name: str, f0: int, f1: int) -> np.ndarray:
+        """Frames ``f0 .. f1 - 1`` of array ``name``: (f1 - f0, realizations, pixels)."""
+        try:
+            return self.arrays[name][f0:f1]
+        except Exception as exc:
+            raise DatasetError(f"{self.path}/{name}: frames {f0}..{f1 - 1} unreadable, a "
+                               f"damaged chunk ({one_line(exc)})") from None
+
+    def to_xarray(self) -> xr.Dataset:
+        """The store as a lazy xarray.Dataset (Dask arrays, one chunk per store chunk)."""
+        with _quiet():
+            return xr.open_zarr(self.path, consolidated=True, chunks={})
+
+
+def store_bytes(path: Path) -> int:
+    """Bytes of every file under a store."""
+    return sum(os.path.getsize(os.path.join(d, f)) for d, _, files in os.walk(path)
+               for f in files)
+
+
+def storage_versions(sunstrip_version: str) -> dict[str, str]:
+    """The ``versions`` of an exposure record: sunstrip's and the storage libraries'."""
+    import numcodecs
+
+    return {"sunstrip": sunstrip_version, "numpy": np.__version__,
+            "xarray": xr.__version__, "zarr": zarr.__version__,
+            "numcodecs": numcodecs.__version__}
+
+
+UNITS = {"dn": "DN (ADC output)",
+         "flags": ", ".join(f"{bit} {name}" for name, bit in FLAG_BITS.items()),
+         "stage_angle_deg": "deg", "cross_angle_deg": "deg"}

@@ -1,0 +1,177 @@
+"""``frames.exr``: the irradiance frames, written and read whole by the OpenEXR library.
+
+One single-part scanline image, ZIP-compressed FLOAT channels ``irradiance`` (and
+``irradiance_y`` for a two-axis head), width = CCD pixels, height = frames (row 0 first),
+and string attributes ``sunstrip_config_hash``, ``sunstrip_units``, ``sunstrip_scene``. Any
+image tool shows it. The manifest records the CRC-32 of the whole file, checked before the
+library parses a byte of it, so a damaged file (any byte, header or pixels) or another
+render's file is one line, never a traceback nor silently wrong values; the header is also
+compared, attribute by attribute, with what this module writes.
+
+Notes on the OpenEXR 3.5 Python bindings, learned by experiment:
+
+* ``OpenEXR.File(header, channels)`` mutates ``header`` (adds ``dataWindow`` and
+  ``displayWindow``), so a fresh dict is built per write;
+* the writer ignores array strides, so arrays are made contiguous first;
+* a truncated or corrupt file does not always raise from the constructor: it may print a
+  warning on ``sys.stdout`` and yield zero parts; the reader captures that text.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import zlib
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+from sunstrip.datasets.files import DatasetError, fsync_directory, one_line, remove_path
+
+EXR_START = bytes.fromhex("762f3101") + (2).to_bytes(4, "little")
+"""Magic number and version field of a single-part scanline OpenEXR file (no flags)."""
+
+COMPRESSION = OpenEXR.ZIP_COMPRESSION
+#: What the hand-written writer of layout 1 used; still read.
+LEGACY_COMPRESSION = OpenEXR.NO_COMPRESSION
+
+
+def file_crc32(path: Path) -> int:
+    """CRC-32 of a file's bytes (read in 16 MiB pieces)."""
+    crc = 0
+    with open(path, "rb") as f:
+        while piece := f.read(1 << 24):
+            crc = zlib.crc32(piece, crc)
+    return crc
+
+
+def write_frames(path: Path, channels: dict[str, np.ndarray], attributes: dict[str, str]
+                 ) -> int:
+    """Write a strip stack to ``path`` (a temporary; the caller renames it), fsynced.
+
+    Parameters
+    ----------
+    channels : name -> (n_frames, n_pixels) float32
+    attributes : the ``sunstrip_*`` string attributes
+
+    Returns
+    -------
+    int
+        The CRC-32 of the file written.
+    """
+    header = {"compression": COMPRESSION, "type": OpenEXR.scanlineimage} | attributes
+    pixels = {name: np.ascontiguousarray(a, np.float32) for name, a in channels.items()}
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            OpenEXR.File(header, pixels).write(str(path))
+        with open(path, "rb") as f:
+            os.fsync(f.fileno())
+    except BaseException:
+        remove_path(path)
+        raise
+    with contextlib.suppress(OSError):
+        fsync_directory(path.parent)
+    return file_crc32(path)
+
+
+def _expected_header(n_frames: int, n_pixels: int, attributes: dict[str, str]) -> dict:
+    window = ((0, 0), (n_pixels - 1, n_frames - 1))
+    return {"dataWindow": window, "displayWindow": window, "lineOrder": "INCREASING_Y",
+            "pixelAspectRatio": 1.0, "screenWindowCenter": (0.0, 0.0),
+            "screenWindowWidth": 1.0, "type": "scanlineimage"} | attributes
+
+
+def _plain(value):
+    """A header value as plain Python (tuples of numbers, enum names, strings)."""
+    if isinstance(value, tuple | list):
+        return tuple(_plain(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return tuple(value.tolist())
+    if hasattr(value, "name") and not isinstance(value, str):
+        return value.name
+    return value
+
+
+def _open(path: Path, **kwargs) -> OpenEXR.File:
+    text = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(text):
+            exr = OpenEXR.File(str(path), **kwargs)
+    except Exception as exc:
+        raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
+    if len(exr.parts) != 1:
+        reason = one_line(text.getvalue()) or f"{len(exr.parts)} image parts, expected 1"
+        raise DatasetError(f"{path}: truncated or corrupt ({reason})")
+    return exr
+
+
+def _check_header(path: Path, header: dict, names: list[str], expected: dict) -> None:
+    if header.get("compression") not in (COMPRESSION, LEGACY_COMPRESSION):
+        raise DatasetError(f"{path}: compression {_plain(header.get('compression'))} is not "
+                           "ZIP (or none)")
+    chans = header.get("channels")
+    got = [c.name for c in chans] if isinstance(chans, list) else None
+    if got != sorted(names) or any((c.xSampling, c.ySampling, c.pLinear) != (1, 1, False)
+                                   for c in chans):
+        raise DatasetError(f"{path}: channels {got}, expected {sorted(names)} (unsampled)")
+    header = {k: v for k, v in header.items() if k not in ("compression", "channels")}
+    header.setdefault("type", "scanlineimage")  # layout 1 left it out (a single part)
+    for key in sorted(set(header) | set(expected)):
+        have = _plain(header[key]) if key in header else None
+        if have != expected.get(key):
+            shown = "missing" if key not in header else f"{one_line(have)[:80]!r}"
+            raise DatasetError(f"{path}: header attribute {key} is {shown}, expected "
+                               f"{one_line(expected.get(key, 'none'))[:80]!r}")
+
+
+def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
+                attributes: dict[str, str], crc32: int | None) -> dict[str, np.ndarray]:
+    """Read and check a whole frames.exr.
+
+    Parameters
+    ----------
+    names : the channel names expected
+    n_frames, n_pixels : the image's height and width expected
+    attributes : the ``sunstrip_*`` attributes expected, exactly
+    crc32 : the file's CRC-32 expected, or None (layout 1: not recorded)
+
+    Returns
+    -------
+    dict
+        Channel name -> (n_frames, n_pixels) float32.
+
+    Raises
+    ------
+    DatasetError
+        Missing, unreadable, not a single-part scanline OpenEXR file, another checksum,
+        truncated or corrupt, or a header, channel or size other than expected.
+    """
+    try:
+        with open(path, "rb") as f:
+            start = f.read(len(EXR_START))
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from None
+    if start[:4] != EXR_START[:4]:
+        raise DatasetError(f"{path}: not an OpenEXR file")
+    if crc32 is not None and (got := file_crc32(path)) != crc32:
+        raise DatasetError(f"{path}: damaged or not this manifest's frames (CRC-32 "
+                           f"{got:08x}, the manifest says {crc32:08x})")
+    if start != EXR_START:
+        raise DatasetError(f"{path}: not a single-part scanline OpenEXR file (version "
+                           f"field {start[4:].hex()})")
+    head = _open(path, header_only=True)
+    _check_header(path, head.header(), names,
+                  _expected_header(n_frames, n_pixels, attributes))
+    exr = _open(path, separate_channels=True)
+    out = {}
+    for name, channel in exr.channels().items():
+        pixels = channel.pixels
+        if not isinstance(pixels, np.ndarray) or pixels.dtype != np.float32 or \
+                pixels.shape != (n_frames, n_pixels):
+            raise DatasetError(f"{path}: channel {name!r} is not {n_frames} x {n_pixels} FLOAT")
+        out[name] = pixels
+    return {name: out[name] for name in names}

@@ -1,0 +1,77 @@
+"""A run directory as one lazy ``xarray.Dataset``, and the pieces the jobs read it in."""
+
+from __future__ import annotations
+
+import os
+import weakref
+from collections.abc import Iterator
+
+import xarray as xr
+
+from sunstrip.datasets.models import IRRADIANCE_UNITS
+from sunstrip.datasets.run_dir import Dataset
+
+CHUNK_STRIPS = 1 << 16
+"""Strips the jobs read at a time (a whole number of the store's chunks, at least one):
+about 20 MB of DN and flags."""
+
+
+def frame_pieces(n_frames: int, realizations: int, chunk_frames: int = 1) -> Iterator[
+        tuple[int, int]]:
+    """(f0, f1) frame ranges of about :data:`CHUNK_STRIPS` strips (at least one chunk of
+    ``chunk_frames`` frames; piece boundaries on chunk boundaries)."""
+    step = max(1, CHUNK_STRIPS // realizations) // chunk_frames * chunk_frames
+    step = max(step, chunk_frames)
+    for f0 in range(0, n_frames, step):
+        yield f0, min(f0 + step, n_frames)
+
+
+def to_xarray(ds: Dataset) -> xr.Dataset:
+    """The dataset's frames, exposure (lazy), coordinates and attributes, as xarray.
+
+    Variables ``irradiance`` (and ``irradiance_y``) ``(frame, pixel)`` from frames.exr
+    (read whole); ``dn``, ``flags`` (and ``dn_y``, ``flags_y``) ``(frame, realization,
+    pixel)`` from exposed.zarr as Dask arrays, one chunk per store chunk, when exposed.
+    Attributes: the exposure record's, and the render's as ``render_*``.
+    """
+    m = ds.manifest
+    frames = ds.frames()
+    exposure = ds.exposure()
+    coords = {"stage_angle_deg": ("frame", m.stage_angle_deg, {"units": "deg"}),
+              "cross_angle_deg": ("frame", m.cross_angle_deg, {"units": "deg"})}
+    view = exposure.to_xarray() if exposure is not None else xr.Dataset(coords=coords)
+    for name, pixels in frames.items():
+        view[name] = (("frame", "pixel"), pixels,
+                      {"units": IRRADIANCE_UNITS, "long_name": "pixel-averaged spectral "
+                       "irradiance on the CCD"})
+    view.attrs.update({
+        "render_config_hash": m.config_hash, "render_scene": m.resolved_scene.name,
+        "render_samples_per_pixel": m.samples_per_pixel, "render_seed": m.seed,
+        "render_variant": m.variant, "render_versions": m.versions.model_dump(),
+        "render_wall_time_s": m.wall_time_s, "render_created_utc": m.created_utc,
+        "render_non_finite_pixels": m.non_finite_pixels,
+    })
+    return view
+
+
+def open_dataset(path: str | os.PathLike[str]) -> xr.Dataset:
+    """Open a run directory as a lazy ``xarray.Dataset`` (see :func:`to_xarray`).
+
+    The directory stays locked for reading (no render or expose can replace what is
+    being read) until the dataset is closed (``ds.close()``, or ``with open_dataset(DIR)
+    as ds:``) or garbage-collected.
+
+    Raises
+    ------
+    DatasetError
+        Missing, malformed, damaged or of the old layout; or being written.
+    """
+    ds = Dataset.open(path, job="open_dataset")
+    try:
+        view = to_xarray(ds)
+    except BaseException:
+        ds.close()
+        raise
+    view.set_close(ds.close)
+    weakref.finalize(view, ds.lock.release)
+    return view
