@@ -114,11 +114,18 @@ def render(
     if not force and rendered_hash(out) == config_hash(scene):
         console.print(f"{out}: already rendered with this configuration; nothing to do")
         return
-    with _progress() as bar:
-        task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
-        manifest = run_render(scene, out, force=force,
-                              on_start=lambda done, total: bar.update(task, completed=done),
+    bar = _progress()
+    task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
+
+    def start(done: int, total: int) -> None:  # the bar shows once the directory is ours
+        bar.update(task, completed=done)
+        bar.start()
+
+    try:
+        manifest = run_render(scene, out, force=force, on_start=start,
                               progress=lambda n, total: bar.advance(task, n))
+    finally:
+        bar.stop()
     console.print(f"wrote {out / 'frames.exr'} ({manifest['n_frames']} frames x "
                   f"{manifest['n_pixels']} pixels, {manifest['wall_time_s']:.1f} s)")
 

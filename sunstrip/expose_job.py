@@ -17,6 +17,8 @@ A pixel whose irradiance is NaN or infinite is exposed as zero irradiance and fl
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
 import time
 import tomllib
 from collections.abc import Callable
@@ -134,13 +136,16 @@ def _run_chunks(init: tuple, n_chunks: int, workers: int | None, lock, progress)
         try:
             for i in range(n_chunks):
                 _report(progress, _chunk_task(i))
+            _WORKER["writer"].flush()
         finally:
             _WORKER.clear()
         return
     ctx = mp.get_context("fork")
-    with ctx.Pool(n_workers, _start_worker, (*init, lock)) as pool:
+    barrier = ctx.Barrier(n_workers, timeout=600)
+    with ctx.Pool(n_workers, _start_worker, (*init, lock, barrier)) as pool:
         for n in pool.imap_unordered(_chunk_task, range(n_chunks)):
             _report(progress, n)
+        pool.map(_flush_task, range(n_workers), chunksize=1)  # every chunk written
 
 
 def _report(progress, n: int) -> None:
@@ -163,15 +168,34 @@ _WORKER: dict = {}
 
 def _start_worker(store: Path, names: list[str], sources: list[np.ndarray], convs: list,
                   noise_seed: int, k: int, chunk: int, dtype: str, durable: bool,
-                  lock=None) -> None:
-    """Open the store once per process; allocate one chunk's buffers."""
+                  lock=None, barrier=None) -> None:
+    """Open the store once per process; allocate two chunks' buffers (one is written in
+    the background while the other is computed)."""
     if lock is not None:
         lock.forget()
+        threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     n_pix = sources[0].shape[1]
     _WORKER.update(writer=ChunkWriter(store, names, durable=durable), names=names,
                    sources=sources, convs=convs, noise_seed=noise_seed, k=k, chunk=chunk,
-                   buffers={n: np.empty((chunk, k, n_pix), np.uint8 if n.startswith("flags")
-                                        else dtype) for n in names})
+                   barrier=barrier, turn=0,
+                   buffers=[{n: np.empty((chunk, k, n_pix), np.uint8 if n.startswith("flags")
+                                         else dtype) for n in names} for _ in range(2)])
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A worker whose parent was killed (kill -9) exits instead of lingering."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+def _flush_task(_) -> None:
+    """Wait for this worker's writes; the barrier holds it until every worker has taken
+    one flush task (so that each takes exactly one)."""
+    try:
+        _WORKER["writer"].flush()
+    finally:
+        _WORKER["barrier"].wait()
 
 
 def _chunk_task(i: int) -> int:
@@ -180,7 +204,8 @@ def _chunk_task(i: int) -> int:
     w = _WORKER
     n_frames = w["sources"][0].shape[0]
     lo, hi = i * w["chunk"], min((i + 1) * w["chunk"], n_frames)
-    out = {name: buf[:hi - lo] for name, buf in w["buffers"].items()}
+    w["turn"] ^= 1
+    out = {name: buf[:hi - lo] for name, buf in w["buffers"][w["turn"]].items()}
     for c, (source, conv) in enumerate(zip(w["sources"], w["convs"], strict=True)):
         dn, flags = out[w["names"][2 * c]], out[w["names"][2 * c + 1]]
         for b0 in range(lo, hi, FRAME_BLOCK):
@@ -194,7 +219,7 @@ def _chunk_task(i: int) -> int:
                          realizations=w["k"], channel=c, out=(dn[piece], flags[piece]))
             if bad.any():
                 flags[piece] |= bad[:, None, :].astype(np.uint8) * np.uint8(NON_FINITE)
-    w["writer"].write(lo, out)
+    w["writer"].submit(lo, out)
     return hi - lo
 
 

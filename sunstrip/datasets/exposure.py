@@ -15,13 +15,14 @@ in a CRC-32C (Zarr's ``crc32c`` codec), so a missing or damaged chunk is an erro
 is read, never silently wrong data. The metadata is consolidated (one read to open).
 
 Codecs, measured by ``benchmarks/expose.py`` (see docs/benchmarks.md): DN go through
-Blosc LZ4 with byte shuffle; flags (almost all zero) through Blosc LZ4 with bit shuffle.
+Blosc LZ4 with byte shuffle; flags (almost all zero) through Blosc LZ4 alone.
 """
 
 from __future__ import annotations
 
 import os
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,7 @@ DN_CODECS = {
 }
 """The DN compressors ``benchmarks/expose.py`` compares (Blosc; every one + crc32c)."""
 DN_CODEC = "lz4-shuffle"
-FLAGS_CODEC = {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.bitshuffle}
+FLAGS_CODEC = {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.noshuffle}
 _ARRAY_CONFIG = {"write_empty_chunks": True}
 """Write every chunk: a chunk equal to the fill value is not left out (so a missing chunk
 file is damage), and the costly comparison with the fill value is skipped."""
@@ -77,7 +78,7 @@ def _codecs(name: str, dtype: np.dtype, dn_codec: str) -> list:
 
 def codec_note(dn_codec: str) -> str:
     """The codecs of a store, in words (the exposure record's ``codec``)."""
-    return f"dn: {dn_codec} + crc32c; flags: lz4-bitshuffle + crc32c"
+    return f"dn: {dn_codec} + crc32c; flags: lz4 + crc32c"
 
 
 def create_store(path: Path, *, n_frames: int, realizations: int, n_pixels: int,
@@ -123,8 +124,11 @@ class _quiet(warnings.catch_warnings):
 class ChunkWriter:
     """One process's writer of whole chunks into a store laid out by :func:`create_store`.
 
-    ``write(first_frame, arrays)`` encodes and writes the chunk starting at
-    ``first_frame`` of each named array and, when ``durable``, fsyncs its file.
+    :meth:`submit` hands the chunks starting at ``first_frame`` to a background thread,
+    which encodes and writes them and, when ``durable``, fsyncs their files, while the
+    caller computes the next ones (the arrays must stay unchanged until the next
+    :meth:`submit` or :meth:`flush` returns). :meth:`flush` waits for the writes and
+    raises the first error.
     """
 
     def __init__(self, path: Path, names: list[str], *, durable: bool):
@@ -132,8 +136,20 @@ class ChunkWriter:
         self.durable = durable
         self.arrays = {n: zarr.open_array(self.path / n, mode="r+").with_config(_ARRAY_CONFIG)
                        for n in names}
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="chunk-writer")
+        self._pending: Future | None = None
+
+    def submit(self, first_frame: int, arrays: dict[str, np.ndarray]) -> None:
+        self.flush()
+        self._pending = self._thread.submit(self.write, first_frame, arrays)
+
+    def flush(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def write(self, first_frame: int, arrays: dict[str, np.ndarray]) -> None:
+        """Encode, write (and fsync) the chunks now."""
         for name, values in arrays.items():
             target = self.arrays[name]
             step = target.chunks[0]
@@ -159,7 +175,11 @@ def finish_store(path: Path, record: Exposure, *, durable: bool) -> None:
         group.attrs.update(record.to_dict())
         zarr.consolidate_metadata(path)
     if durable:
-        fsync_tree(path)
+        fsync_tree(path, skip=_is_data_chunk)  # ChunkWriter fsynced the chunks
+
+
+def _is_data_chunk(name: str) -> bool:
+    return name.startswith("c.")
 
 
 class ExposureReader:

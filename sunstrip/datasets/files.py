@@ -14,6 +14,7 @@ import json
 import os
 import secrets
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -110,12 +111,14 @@ def fsync_directory(path: Path) -> None:
         os.close(fd)
 
 
-def fsync_tree(root: Path) -> int:
-    """fsync every file, then every directory (deepest first) under ``root``; return the
-    number of files."""
+def fsync_tree(root: Path, skip: Callable[[str], bool] = lambda name: False) -> int:
+    """fsync every file (but those whose name ``skip`` accepts: fsynced already), then
+    every directory (deepest first) under ``root``; return the number of files."""
     n = 0
     for dirpath, _dirs, files in os.walk(root, topdown=False):
         for name in files:
+            if skip(name):
+                continue
             fd = os.open(os.path.join(dirpath, name), os.O_RDONLY)
             try:
                 os.fsync(fd)

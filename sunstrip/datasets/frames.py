@@ -34,6 +34,8 @@ EXR_START = bytes.fromhex("762f3101") + (2).to_bytes(4, "little")
 """Magic number and version field of a single-part scanline OpenEXR file (no flags)."""
 
 COMPRESSION = OpenEXR.ZIP_COMPRESSION
+THREADS = os.cpu_count() or 1
+"""The library's threads for (de)compressing the chunks of one file."""
 #: What the hand-written writer of layout 1 used; still read.
 LEGACY_COMPRESSION = OpenEXR.NO_COMPRESSION
 
@@ -65,7 +67,7 @@ def write_frames(path: Path, channels: dict[str, np.ndarray], attributes: dict[s
     pixels = {name: np.ascontiguousarray(a, np.float32) for name, a in channels.items()}
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            OpenEXR.File(header, pixels).write(str(path))
+            OpenEXR.File(header, pixels, num_threads=THREADS).write(str(path))
         with open(path, "rb") as f:
             os.fsync(f.fileno())
     except BaseException:
@@ -166,7 +168,7 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
     head = _open(path, header_only=True)
     _check_header(path, head.header(), names,
                   _expected_header(n_frames, n_pixels, attributes))
-    exr = _open(path, separate_channels=True)
+    exr = _open(path, separate_channels=True, num_threads=THREADS)
     out = {}
     for name, channel in exr.channels().items():
         pixels = channel.pixels
