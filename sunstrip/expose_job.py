@@ -1,11 +1,13 @@
 """The ``expose`` job: ``frames.exr`` through the detector into ``exposed.zarr``.
 
-The frames are read once (whole, through the OpenEXR library) by the parent and shared
-with forked worker processes; each worker exposes whole chunks of the store (whole frame
-blocks of :data:`detector.noise.FRAME_BLOCK` frames, every realization) and writes them
-itself, in parallel, into a temporary store (fsynced chunk by chunk when durable), which
-:meth:`~sunstrip.datasets.Dataset.commit_exposure` puts in place of the old exposure once
-every chunk is in. Memory stays bounded by the frames and one chunk per worker; an
+Worker processes are forked first, while the parent is small; the parent then lays out a
+temporary store and reads the frames (whole, through the OpenEXR library), and hands
+each worker a chunk's frames with its task. A worker exposes whole chunks of the store
+(whole frame blocks of :data:`detector.noise.FRAME_BLOCK` frames, every realization) and
+writes them itself, in parallel, from a background thread (fsynced chunk by chunk when
+durable) while it computes the next; :meth:`~sunstrip.datasets.Dataset.commit_exposure`
+puts the store in place of the old exposure once every chunk is in. Memory stays bounded
+by the frames in the parent and two chunks per worker; an
 interrupted run leaves the old exposure as it was, and running it again gives the same
 values (every frame's noise is a pure function of seed, frame and realization), whatever
 the chunking or the number of workers.
@@ -85,25 +87,30 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     with Dataset.open(out, job="expose", write=True) as ds:
         m = ds.manifest
         scene = _scene(m.resolved_scene, detector, detector_source)
-        frames = ds.frames()
         channels = ccd_channels(scene)
         convs = [conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
                  for c in range(len(channels))]
         dtype = dn_dtype(scene.detector.adc_bits)
         chunk = chunk_frames_for(realizations, m.n_pixels, np.dtype(dtype).itemsize,
                                  FRAME_BLOCK, chunk_blocks)
+        n_chunks = -(-m.n_frames // chunk)
         tmp = ds.exposure_temp()
+        init = (tmp, variable_names(channels), m.n_pixels, convs, noise_seed, realizations,
+                chunk, dtype, durable)
         try:
-            create_store(tmp, n_frames=m.n_frames, realizations=realizations,
-                         n_pixels=m.n_pixels, channels=channels, dn_dtype=dtype,
-                         chunk_frames=chunk, stage_angle_deg=m.stage_angle_deg,
-                         cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec)
-            if on_start:
-                on_start(m.n_frames)
-            sources = [frames[name] for name in irradiance_channels(scene)]
-            init = (tmp, variable_names(channels), sources, convs, noise_seed, realizations,
-                    chunk, dtype, durable)
-            _run_chunks(init, -(-m.n_frames // chunk), workers, ds.lock, progress)
+            with _Chunks(max(1, min(workers or mp.cpu_count(), n_chunks)), init,
+                         ds.lock) as chunks:
+                create_store(tmp, n_frames=m.n_frames, realizations=realizations,
+                             n_pixels=m.n_pixels, channels=channels, dn_dtype=dtype,
+                             chunk_frames=chunk, stage_angle_deg=m.stage_angle_deg,
+                             cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec)
+                frames = ds.frames()
+                sources = [frames[name] for name in irradiance_channels(scene)]
+                if on_start:
+                    on_start(m.n_frames)
+                chunks.run(((i, [s[i * chunk:(i + 1) * chunk] for s in sources])
+                            for i in range(n_chunks)), progress)
+                del frames, sources
             wall = time.perf_counter() - t0
             record = parse_exposure({
                 "schema_version": SCHEMA_VERSION, "kind": "sunstrip.exposure",
@@ -127,30 +134,47 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     return record.to_dict()
 
 
-def _run_chunks(init: tuple, n_chunks: int, workers: int | None, lock, progress) -> None:
-    """Expose every chunk, in this process or in forked workers (which forget the
-    directory's lock they inherit: it stays this process's)."""
-    n_workers = max(1, min(workers or mp.cpu_count(), n_chunks))
-    if n_workers == 1:
-        _start_worker(*init)
-        try:
-            for i in range(n_chunks):
-                _report(progress, _chunk_task(i))
-            _WORKER["writer"].flush()
-        finally:
+class _Chunks:
+    """Where the chunks are exposed: this process, or worker processes forked before the
+    frames are read (so that they hold none of them: each chunk's frames come with its
+    task). The workers forget the directory's lock they inherit (it stays the parent's)
+    and exit if the parent is killed."""
+
+    def __init__(self, n_workers: int, init: tuple, lock):
+        self.n_workers = n_workers
+        self.pool = None
+        if n_workers == 1:
+            _start_worker(*init)
+        else:
+            ctx = mp.get_context("fork")
+            barrier = ctx.Barrier(n_workers, timeout=600)
+            self.pool = ctx.Pool(n_workers, _start_worker, (*init, lock, barrier))
+
+    def run(self, tasks, progress) -> None:
+        """Expose every task's chunk; return once every chunk is written."""
+        if self.pool is None:
+            done = map(_chunk_task, tasks)
+        else:  # the tasks are drawn as the workers take them: one chunk's frames in flight
+            done = self.pool.imap_unordered(_chunk_task, tasks)
+        for n in done:
+            if progress:
+                progress(n)
+        if self.pool is None:
+            _flush_task(None)
+        else:
+            self.pool.map(_flush_task, range(self.n_workers), chunksize=1)
+
+    def __enter__(self) -> _Chunks:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.pool is None:
+            if _WORKER.get("writer") is not None:
+                _WORKER["writer"].close()
             _WORKER.clear()
-        return
-    ctx = mp.get_context("fork")
-    barrier = ctx.Barrier(n_workers, timeout=600)
-    with ctx.Pool(n_workers, _start_worker, (*init, lock, barrier)) as pool:
-        for n in pool.imap_unordered(_chunk_task, range(n_chunks)):
-            _report(progress, n)
-        pool.map(_flush_task, range(n_workers), chunksize=1)  # every chunk written
-
-
-def _report(progress, n: int) -> None:
-    if progress:
-        progress(n)
+        else:
+            self.pool.terminate()
+            self.pool.join()
 
 
 def _scene(scene: Scene, detector: dict | None, source: str) -> Scene:
@@ -166,18 +190,16 @@ _WORKER: dict = {}
 """This process's state for :func:`_chunk_task` (see :func:`_start_worker`)."""
 
 
-def _start_worker(store: Path, names: list[str], sources: list[np.ndarray], convs: list,
-                  noise_seed: int, k: int, chunk: int, dtype: str, durable: bool,
-                  lock=None, barrier=None) -> None:
-    """Open the store once per process; allocate two chunks' buffers (one is written in
-    the background while the other is computed)."""
+def _start_worker(store: Path, names: list[str], n_pix: int, convs: list, noise_seed: int,
+                  k: int, chunk: int, dtype: str, durable: bool, lock=None,
+                  barrier=None) -> None:
+    """Allocate two chunks' buffers (one is written in the background while the other is
+    computed); the store is opened by the first task (it is laid out meanwhile)."""
     if lock is not None:
         lock.forget()
         threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
-    n_pix = sources[0].shape[1]
-    _WORKER.update(writer=ChunkWriter(store, names, durable=durable), names=names,
-                   sources=sources, convs=convs, noise_seed=noise_seed, k=k, chunk=chunk,
-                   barrier=barrier, turn=0,
+    _WORKER.update(store=store, writer=None, names=names, convs=convs, durable=durable,
+                   noise_seed=noise_seed, k=k, chunk=chunk, barrier=barrier, turn=0,
                    buffers=[{n: np.empty((chunk, k, n_pix), np.uint8 if n.startswith("flags")
                                          else dtype) for n in names} for _ in range(2)])
 
@@ -193,34 +215,38 @@ def _flush_task(_) -> None:
     """Wait for this worker's writes; the barrier holds it until every worker has taken
     one flush task (so that each takes exactly one)."""
     try:
-        _WORKER["writer"].flush()
+        if _WORKER["writer"] is not None:
+            _WORKER["writer"].flush()
     finally:
-        _WORKER["barrier"].wait()
+        if _WORKER["barrier"] is not None:
+            _WORKER["barrier"].wait()
 
 
-def _chunk_task(i: int) -> int:
-    """Expose chunk ``i`` (its frame blocks, every channel) and write it; return its
-    frame count."""
+def _chunk_task(task: tuple[int, list[np.ndarray]]) -> int:
+    """Expose chunk ``i`` of the sources given (its frame blocks, every channel) and hand
+    it to the writer; return its frame count."""
+    i, sources = task
     w = _WORKER
-    n_frames = w["sources"][0].shape[0]
-    lo, hi = i * w["chunk"], min((i + 1) * w["chunk"], n_frames)
+    if w["writer"] is None:
+        w["writer"] = ChunkWriter(w["store"], w["names"], durable=w["durable"])
+    lo, n = i * w["chunk"], len(sources[0])
     w["turn"] ^= 1
-    out = {name: buf[:hi - lo] for name, buf in w["buffers"][w["turn"]].items()}
-    for c, (source, conv) in enumerate(zip(w["sources"], w["convs"], strict=True)):
+    out = {name: buf[:n] for name, buf in w["buffers"][w["turn"]].items()}
+    for c, (source, conv) in enumerate(zip(sources, w["convs"], strict=True)):
         dn, flags = out[w["names"][2 * c]], out[w["names"][2 * c + 1]]
-        for b0 in range(lo, hi, FRAME_BLOCK):
-            b1 = min(b0 + FRAME_BLOCK, hi)
-            irradiance = source[b0:b1]
+        for b0 in range(0, n, FRAME_BLOCK):
+            piece = slice(b0, min(b0 + FRAME_BLOCK, n))
+            irradiance = source[piece]
             bad = ~np.isfinite(irradiance)
             if bad.any():
                 irradiance = np.where(bad, np.float32(0), irradiance)
-            piece = slice(b0 - lo, b1 - lo)
-            expose_block(irradiance, conv, noise_seed=w["noise_seed"], block=b0 // FRAME_BLOCK,
-                         realizations=w["k"], channel=c, out=(dn[piece], flags[piece]))
+            expose_block(irradiance, conv, noise_seed=w["noise_seed"],
+                         block=(lo + b0) // FRAME_BLOCK, realizations=w["k"], channel=c,
+                         out=(dn[piece], flags[piece]))
             if bad.any():
                 flags[piece] |= bad[:, None, :].astype(np.uint8) * np.uint8(NON_FINITE)
     w["writer"].submit(lo, out)
-    return hi - lo
+    return n
 
 
 def read_detector_table(path: Path) -> dict:

@@ -51,6 +51,11 @@ DN_CODECS = {
 """The DN compressors ``benchmarks/expose.py`` compares (Blosc; every one + crc32c)."""
 DN_CODEC = "lz4-shuffle"
 FLAGS_CODEC = {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.noshuffle}
+_DONTNEED = getattr(os, "POSIX_FADV_DONTNEED", None)
+"""Where the OS has ``posix_fadvise`` (Linux, BSD), the pages of a chunk file just fsynced
+are dropped from the page cache: the kernel then recycles them for the next chunks rather
+than backing fresh ones, which halved a worker's CPU time in the system on the 2-core
+machine (docs/benchmarks.md). Elsewhere, the page cache keeps them as usual."""
 _ARRAY_CONFIG = {"write_empty_chunks": True}
 """Write every chunk: a chunk equal to the fill value is not left out (so a missing chunk
 file is damage), and the costly comparison with the fill value is skipped."""
@@ -148,6 +153,13 @@ class ChunkWriter:
         if pending is not None:
             pending.result()
 
+    def close(self) -> None:
+        """Wait for the writes; stop the thread."""
+        try:
+            self.flush()
+        finally:
+            self._thread.shutdown()
+
     def write(self, first_frame: int, arrays: dict[str, np.ndarray]) -> None:
         """Encode, write (and fsync) the chunks now."""
         for name, values in arrays.items():
@@ -163,6 +175,8 @@ class ChunkWriter:
                 fd = os.open(self.path / name / key, os.O_RDONLY)
                 try:
                     os.fsync(fd)
+                    if _DONTNEED is not None:  # on disk now: let the kernel reuse its pages
+                        os.posix_fadvise(fd, 0, 0, _DONTNEED)
                 finally:
                     os.close(fd)
 

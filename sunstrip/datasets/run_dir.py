@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sunstrip.datasets import frames as frames_file
-from sunstrip.datasets.exposure import ExposureReader
 from sunstrip.datasets.files import (
     TEMP_SUFFIX,
     DatasetError,
@@ -41,6 +41,9 @@ from sunstrip.datasets.models import (
     parse_manifest,
 )
 from sunstrip.datasets.resume import PARTIAL_PREFIX, ResumeArea
+
+if TYPE_CHECKING:
+    from sunstrip.datasets.exposure import ExposureReader
 
 MANIFEST = "manifest.json"
 FRAMES = "frames.exr"
@@ -302,6 +305,8 @@ class Dataset:
             raise DatasetError(f"{legacy}: an exposure of the old layout (one OpenEXR file); "
                                f"run `sunstrip expose {self.path}` again to write {EXPOSED}")
         if self._exposure is None and self.exposure_path.exists():
+            from sunstrip.datasets.exposure import ExposureReader  # zarr: only when exposed
+
             reader = ExposureReader(self.exposure_path)
             m, r = self._require_manifest(), reader.record
             if (r.config_hash, r.frames_crc32) != (m.config_hash, m.frames_crc32):
