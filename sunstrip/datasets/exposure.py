@@ -14,8 +14,10 @@ the number of workers. Every chunk is written (none is left to the fill value) a
 in a CRC-32C (Zarr's ``crc32c`` codec), so a missing or damaged chunk is an error when it
 is read, never silently wrong data. The metadata is consolidated (one read to open).
 
-Codecs, measured by ``benchmarks/expose.py`` (see docs/benchmarks.md): DN go through
-Blosc LZ4 with byte shuffle; flags (almost all zero) through Blosc LZ4 alone.
+Codecs, chosen by ``benchmarks/expose.py`` (docs/benchmarks.md): DN are stored
+uncompressed (on the 2 cores the compressors cost the workers more time than the disk
+saves: LZ4 halves the bytes, Zstd takes them to 0.44, both slow expose down); flags
+(almost all zero) go through Blosc LZ4. ``DN_CODECS`` are the ones compared.
 """
 
 from __future__ import annotations
@@ -49,12 +51,12 @@ DN_CODECS = {
     "zstd1-bitshuffle": {"cname": "zstd", "clevel": 1, "shuffle": BloscShuffle.bitshuffle},
 }
 """The DN compressors ``benchmarks/expose.py`` compares (Blosc; every one + crc32c)."""
-DN_CODEC = "lz4-shuffle"
+DN_CODEC = "none"
 FLAGS_CODEC = {"cname": "lz4", "clevel": 5, "shuffle": BloscShuffle.noshuffle}
 _DONTNEED = getattr(os, "POSIX_FADV_DONTNEED", None)
 """Where the OS has ``posix_fadvise`` (Linux, BSD), the pages of a chunk file just fsynced
 are dropped from the page cache: the kernel then recycles them for the next chunks rather
-than backing fresh ones, which halved a worker's CPU time in the system on the 2-core
+than backing fresh ones, which cuts a worker's system time severalfold on the 2-core
 machine (docs/benchmarks.md). Elsewhere, the page cache keeps them as usual."""
 _ARRAY_CONFIG = {"write_empty_chunks": True}
 """Write every chunk: a chunk equal to the fill value is not left out (so a missing chunk

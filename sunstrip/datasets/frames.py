@@ -1,6 +1,6 @@
 """``frames.exr``: the irradiance frames, written and read whole by the OpenEXR library.
 
-One single-part scanline image, ZIP-compressed FLOAT channels ``irradiance`` (and
+One single-part scanline image, uncompressed FLOAT channels ``irradiance`` (and
 ``irradiance_y`` for a two-axis head), width = CCD pixels, height = frames (row 0 first),
 and string attributes ``sunstrip_config_hash``, ``sunstrip_units``, ``sunstrip_scene``. Any
 image tool shows it. The manifest records the CRC-32 of the whole file, checked before the
@@ -33,11 +33,11 @@ from sunstrip.datasets.files import DatasetError, fsync_directory, one_line, rem
 EXR_START = bytes.fromhex("762f3101") + (2).to_bytes(4, "little")
 """Magic number and version field of a single-part scanline OpenEXR file (no flags)."""
 
-COMPRESSION = OpenEXR.ZIP_COMPRESSION
+COMPRESSION = OpenEXR.NO_COMPRESSION
+"""Uncompressed, as layout 1 was: the library reads it several times faster than ZIP,
+while expose's workers wait for it (docs/benchmarks.md); 600 bytes a frame on disk."""
 THREADS = os.cpu_count() or 1
 """The library's threads for (de)compressing the chunks of one file."""
-#: What the hand-written writer of layout 1 used; still read.
-LEGACY_COMPRESSION = OpenEXR.NO_COMPRESSION
 
 
 def file_crc32(path: Path) -> int:
@@ -110,9 +110,9 @@ def _open(path: Path, **kwargs) -> OpenEXR.File:
 
 
 def _check_header(path: Path, header: dict, names: list[str], expected: dict) -> None:
-    if header.get("compression") not in (COMPRESSION, LEGACY_COMPRESSION):
+    if header.get("compression") != COMPRESSION:
         raise DatasetError(f"{path}: compression {_plain(header.get('compression'))} is not "
-                           "ZIP (or none)")
+                           "none")
     chans = header.get("channels")
     got = [c.name for c in chans] if isinstance(chans, list) else None
     if got != sorted(names) or any((c.xSampling, c.ySampling, c.pLinear) != (1, 1, False)

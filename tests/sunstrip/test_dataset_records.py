@@ -43,7 +43,7 @@ def test_frames_round_trip_bit_exact_through_the_library(tmp_path, runs):
 def test_a_byte_flipped_anywhere_in_the_header_is_one_line(tmp_path, runs):
     run = runs.make_run(tmp_path / "run", runs.small_scene(20))
     data = (run / "frames.exr").read_bytes()
-    n_chunks = -(-20 // 16)  # ZIP: 16 scan lines a chunk
+    n_chunks = 20  # uncompressed: one scan line a chunk
     end = next(p for p in range(8, 2000) if int.from_bytes(data[p:p + 8], "little")
                == p + 8 * n_chunks) + 8 * n_chunks  # header and offset table
     assert 300 < end < 2000
