@@ -4,16 +4,20 @@ Prints, in one run, on synthetic datasets of N frames x K realizations cycled fr
 rendered strips (each expose a fresh process, so its peak RSS is its own):
 
 * the DN codecs (none, Blosc LZ4 byte- and bit-shuffle, Blosc Zstd-1 bit-shuffle; every
-  chunk also checksummed, crc32c): strips/s and bytes per strip on disk, durable (every
-  chunk fsynced, then the store, before it is renamed into place);
+  chunk also checksummed, crc32c): strips/s, bytes per strip on disk and CPU time per
+  strip, durable (every chunk fsynced, then the store, before it is renamed into place);
+  and the chosen one with the fsynced chunks' pages left in the page cache (no
+  ``posix_fadvise``);
 * ``expose`` of the largest dataset (``--large``: 1e6 frames x 10) with the chosen codec
-  and uncompressed, durable: strips/s of each repeat, the peak RSS of the parent and of a
+  and with LZ4, durable: strips/s of each repeat, the peak RSS of the parent and of a
   worker process;
 * the disk: the same number of bytes written and fsynced by one ``write`` (the ceiling of
   any durable writer of that store);
 * the detector alone (no files, uint16 output) on 2 processes;
 * the textbook per-frame loop: one ``SeedSequence`` and Generator per frame and
-  realization, exact Poisson shot noise plus Gaussian read noise.
+  realization, exact Poisson shot noise plus Gaussian read noise;
+* the normal deviates: ``Generator.standard_normal`` (numpy's ziggurat) against
+  :func:`detector.noise.standard_normal` (Box-Muller on raw bits).
 
 Every timed run starts from a quiet page cache (``os.sync``) and writes a new store.
 
@@ -37,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from detector.model import conversion
-from detector.noise import FRAME_BLOCK, expose_block
+from detector.noise import FRAME_BLOCK, expose_block, standard_normal
 from render.tracer import StripTracer
 from scenes.load import config_hash, load_scene, replace
 from sunstrip.datasets import EXPOSED, Dataset
@@ -47,14 +51,20 @@ from sunstrip.render_job import render_manifest
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
+import sunstrip.datasets.exposure
 from sunstrip.expose_job import run_expose
 out, k, codec = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+if sys.argv[4:] == ["keep-pages"]:  # the page cache keeps the fsynced chunks
+    sunstrip.datasets.exposure._DONTNEED = None
 t0 = time.perf_counter()
 run_expose(out, realizations=k, noise_seed=1, workers=2, dn_codec=codec)
 wall = time.perf_counter() - t0
-print(json.dumps({"wall_s": wall,
-                  "parent_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-                  "worker_rss": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024}))
+own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"wall_s": wall, "parent_rss": own.ru_maxrss * 1024,
+                  "worker_rss": kids.ru_maxrss * 1024,
+                  "parent_cpu_s": own.ru_utime + own.ru_stime,
+                  "worker_cpu_s": kids.ru_utime + kids.ru_stime,
+                  "worker_sys_s": kids.ru_stime}))
 """
 
 
@@ -68,11 +78,11 @@ def make_dataset(out: Path, n_frames: int, seed_strips: np.ndarray, scene) -> No
         ds.commit_render({"irradiance": frames}, render_manifest(scene, h, stage, 0.0, cross))
 
 
-def expose_run(out: Path, k: int, codec: str) -> dict:
+def expose_run(out: Path, k: int, codec: str, *extra: str) -> dict:
     """One durable expose in a fresh process: wall time, peak RSS, the store's bytes."""
     shutil.rmtree(out / EXPOSED, ignore_errors=True)
     os.sync()
-    done = subprocess.run([sys.executable, "-c", CHILD, str(out), str(k), codec],
+    done = subprocess.run([sys.executable, "-c", CHILD, str(out), str(k), codec, *extra],
                           check=True, capture_output=True, text=True)
     result = json.loads(done.stdout.strip().splitlines()[-1])
     result["bytes"] = store_bytes(out / EXPOSED)
@@ -120,6 +130,24 @@ def compute_only_strips_per_s(strips: np.ndarray, scene, n_blocks: int, k: int) 
     return done / (time.perf_counter() - t0)
 
 
+def normal_ns(n: int = FRAME_BLOCK * 150, repeats: int = 300) -> tuple[float, float]:
+    """ns per deviate: numpy's ziggurat (float32) and the Box-Muller of detector.noise."""
+    rng = np.random.Generator(np.random.SFC64(1))
+    z = np.empty(n, np.float32)
+    out = []
+    for draw in (lambda: rng.standard_normal(out=z, dtype=np.float32),
+                 lambda: standard_normal(rng, n, out=z)):
+        draw()
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                draw()
+            best = min(best, (time.perf_counter() - t0) / repeats / n * 1e9)
+        out.append(best)
+    return out[0], out[1]
+
+
 def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
     """Per frame and realization: a SeedSequence, a Generator, Poisson + read noise."""
     det = scene.detector
@@ -133,6 +161,15 @@ def baseline_strips_per_s(strips: np.ndarray, scene, n: int) -> float:
         dn = np.clip(np.rint(det.bias_dn + e / det.gain_e_per_dn), 0, 2**det.adc_bits - 1)
         dn.astype(np.uint16)
     return n / (time.perf_counter() - t0)
+
+
+def _cpu(runs: list[dict], n: int) -> str:
+    """Bytes per strip and CPU per strip (us: workers, of which system; parent), median."""
+    med = {k: statistics.median(r[k] for r in runs) * 1e6 / n
+           for k in ("worker_cpu_s", "worker_sys_s", "parent_cpu_s")}
+    return (f"{runs[-1]['bytes'] / n:.1f} B/strip; CPU us/strip: workers "
+            f"{med['worker_cpu_s']:.2f} (system {med['worker_sys_s']:.2f}), parent "
+            f"{med['parent_cpu_s']:.2f}")
 
 
 def _row(name: str, rates: list[float], note: str = "") -> str:
@@ -162,9 +199,11 @@ def main(argv=None) -> int:
                      f"(1e6 strips/s: best, median, every run; bytes per strip on disk)")
         for codec in DN_CODECS:
             runs = [expose_run(out, codec_set[1], codec) for _ in range(args.repeats)]
-            per_strip = runs[-1]["bytes"] / n
-            lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs],
-                              f"{per_strip:.1f} B/strip"))
+            lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs], _cpu(runs, n)))
+        runs = [expose_run(out, codec_set[1], DN_CODEC, "keep-pages")
+                for _ in range(args.repeats)]
+        lines.append(_row(f"  {DN_CODEC}, fsynced pages left in the page cache",
+                          [n / r["wall_s"] for r in runs], _cpu(runs, n)))
         shutil.rmtree(out)
         for n_frames, k in large:
             out = tmp / f"run{n_frames}"
@@ -172,15 +211,14 @@ def main(argv=None) -> int:
             n = n_frames * k
             lines.append(f"expose {n_frames} frames x {k}, durable")
             size = 0
-            for codec in (DN_CODEC, "none"):
+            for codec in dict.fromkeys((DN_CODEC, "lz4-shuffle")):
                 runs = [expose_run(out, k, codec) for _ in range(args.repeats)]
                 size = max(size, runs[-1]["bytes"])
                 rss = max(r["parent_rss"] for r in runs) / 2**30
                 wrss = max(r["worker_rss"] for r in runs) / 2**30
                 lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs],
-                                  f"{runs[-1]['bytes'] / n:.1f} B/strip, "
-                                  f"{runs[-1]['bytes'] / 2**30:.2f} GiB; peak RSS parent "
-                                  f"{rss:.2f} GiB, worker {wrss:.2f} GiB"))
+                                  f"{_cpu(runs, n)}, {runs[-1]['bytes'] / 2**30:.2f} GiB; "
+                                  f"peak RSS parent {rss:.2f} GiB, worker {wrss:.2f} GiB"))
             disk = disk_rates(tmp, size, args.repeats)
             lines.append(_row(f"  disk write+fsync of {size / 2**30:.2f} GiB (as strips "
                               "of the uncompressed store)",
@@ -192,6 +230,9 @@ def main(argv=None) -> int:
         n_base = 2_000 if args.quick else 20_000
         lines.append(_row(f"baseline loop, {n_base} x 1", [baseline_strips_per_s(strips, scene,
                                                                                   n_base)]))
+        zig, bm = normal_ns()
+        lines.append(f"normal deviates: numpy ziggurat {zig:.2f} ns, Box-Muller {bm:.2f} ns "
+                     f"({zig / bm:.1f}x)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print("expose benchmark (strips of 150 pixels; target >= 1e6 strips/s on 2 cores)")

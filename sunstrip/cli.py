@@ -228,18 +228,15 @@ def calibrate(
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
-    from sunstrip.datasets import atomic_write_json, check_outputs
-    from sunstrip.reduce_job import run_calibrate
+    from sunstrip.reduce_job import calibrate_to
 
     if kind not in ("piecewise_linear", "spline"):
         raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
     if not segment_arcmin > 0:
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0")
     spec = _spec(estimator, threshold_fraction, threshold)
-    check_outputs(run_dir, "--out", out)
-    cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin,
-                        channel=channel)
-    atomic_write_json(out, cal)
+    cal = calibrate_to(run_dir, out, spec, kind=kind, segment_arcmin=segment_arcmin,
+                       channel=channel)
     meta = cal["meta"]
     console.print(f"wrote {out}: {kind}, {len(cal['knots_px']) - 1} segments of "
                   f"{segment_arcmin:g}', {meta['n_points']} angles ({meta['source']}), "

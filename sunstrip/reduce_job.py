@@ -23,7 +23,7 @@ from sunstrip.datasets import (
     AngleTable,
     Dataset,
     DatasetError,
-    check_outputs,
+    atomic_write_json,
     frame_pieces,
     read_json,
 )
@@ -128,6 +128,16 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
     return cal.to_dict()
 
 
+def calibrate_to(out: Path, cal_path: Path, spec: EstimatorSpec, **options) -> dict:
+    """:func:`run_calibrate`, written to ``cal_path`` while the run directory is held
+    (no render replaces its frames between the fit and the file); returns the table."""
+    with Dataset.open(out, job="calibrate") as ds:
+        ds.check_output(cal_path, "--out")
+        cal = run_calibrate(out, spec, **options)
+        atomic_write_json(cal_path, cal)
+    return cal
+
+
 def load_calibration(path: Path) -> Calibration:
     """A calibration JSON file, or DatasetError with one line naming the file and field."""
     data = read_json(Path(path))
@@ -164,7 +174,14 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, csv_path
     if table.suffix == ".parquet":
         raise DatasetError(f"--out: {csv_path} should be the CSV's name; the Parquet file is "
                            "written beside it")
-    check_outputs(out, "--out", table, table.with_suffix(".parquet"))
+    with Dataset.open(out, job="reduce") as ds:  # held: no render replaces the frames meanwhile
+        for path in (table, table.with_suffix(".parquet")):
+            ds.check_output(path, "--out")
+        return _reduce(out, spec, cal, table, channel)
+
+
+def _reduce(out: Path, spec: EstimatorSpec, cal: Calibration | None, table: Path,
+            channel: str) -> dict:
     manifest, pos, flag, truth, source = measure(out, spec, channel)
     scene = manifest["scene"]
     if cal is None:

@@ -23,7 +23,7 @@ _LAZY = {
     "NON_FINITE": "exposure", "FLAG_BITS": "exposure",
     "SCHEMA_VERSION": "models", "Exposure": "models", "Manifest": "models",
     "EXPOSED": "run_dir", "FRAMES": "run_dir", "MANIFEST": "run_dir", "UNITS_NOTE": "run_dir",
-    "Dataset": "run_dir", "rendered_hash": "run_dir", "check_outputs": "run_dir",
+    "Dataset": "run_dir", "rendered_hash": "run_dir",
     "CHUNK_STRIPS": "view", "frame_pieces": "view", "open_dataset": "view",
     "AngleTable": "angles",
 }

@@ -361,10 +361,3 @@ def rendered_hash(path: str | os.PathLike[str]) -> str | None:
     except DatasetError:
         return None
 
-
-def check_outputs(run_dir: str | os.PathLike[str], option: str, *paths: Path) -> None:
-    """Refuse outputs that resolve into the run directory's own files (see
-    :meth:`Dataset.check_output`); a missing or malformed dataset is refused as well."""
-    with Dataset.open(run_dir) as ds:
-        for path in paths:
-            ds.check_output(path, option)
