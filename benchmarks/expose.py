@@ -51,6 +51,16 @@ from sunstrip.render_job import render_manifest
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
+def peak_rss(usage):
+    # this process's peak RSS (bytes): VmHWM, which exec resets (on Linux ru_maxrss keeps
+    # the spawning process's); ru_maxrss where there is no /proc
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return usage.ru_maxrss * 1024
 import sunstrip.datasets.exposure
 from sunstrip.expose_job import run_expose
 out, k, codec = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
@@ -60,7 +70,7 @@ t0 = time.perf_counter()
 run_expose(out, realizations=k, noise_seed=1, workers=2, dn_codec=codec)
 wall = time.perf_counter() - t0
 own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"wall_s": wall, "parent_rss": own.ru_maxrss * 1024,
+print(json.dumps({"wall_s": wall, "parent_rss": peak_rss(own),
                   "worker_rss": kids.ru_maxrss * 1024,
                   "parent_cpu_s": own.ru_utime + own.ru_stime,
                   "worker_cpu_s": kids.ru_utime + kids.ru_stime,

@@ -29,6 +29,16 @@ BEFORE = "6178aa2"
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
+def peak_rss(usage):
+    # this process's peak RSS (bytes): VmHWM, which exec resets (on Linux ru_maxrss keeps
+    # the spawning process's); ru_maxrss where there is no /proc
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return usage.ru_maxrss * 1024
 from scenes.load import load_scene, replace
 from sunstrip.render_job import run_render
 n, out = int(sys.argv[1]), Path(sys.argv[2])
@@ -36,7 +46,7 @@ scene = replace(load_scene(), {"sweep.count": n, "render.spp": 1, "render.batch_
 t0 = time.perf_counter()
 run_render(scene, out, force=True)
 print(json.dumps({"wall_s": time.perf_counter() - t0,
-                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                  "rss": peak_rss(resource.getrusage(resource.RUSAGE_SELF)),
                   "module": __import__("sunstrip.render_job").render_job.__file__}))
 """
 

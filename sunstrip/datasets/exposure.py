@@ -28,7 +28,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 import zarr
 from zarr.codecs import BloscCodec, BloscShuffle, Crc32cCodec
 
@@ -93,29 +92,38 @@ def create_store(path: Path, *, n_frames: int, realizations: int, n_pixels: int,
                  stage_angle_deg: np.ndarray, cross_angle_deg: np.ndarray,
                  dn_codec: str = DN_CODEC) -> None:
     """Lay out an empty store at ``path`` (a temporary): the arrays' metadata and the
-    coordinates, through xarray; the chunks are written by :class:`ChunkWriter`."""
-    import dask.array as da
+    coordinates; the chunks are written by :class:`ChunkWriter`.
 
+    The layout is xarray's for Zarr v3 (``dimension_names``, a ``coordinates`` attribute
+    on each data variable, ``_FillValue`` on the float coordinates), written by zarr
+    directly: xarray's ``to_zarr`` lays out the same metadata, but only after importing
+    Dask and pandas, which lengthens expose's serial start (docs/benchmarks.md); a test
+    reads the store with ``xr.open_zarr``.
+    """
+    group = zarr.create_group(path, zarr_format=3)
     shape = (n_frames, realizations, n_pixels)
-    chunks = (chunk_frames, realizations, n_pixels)
-    data, encoding = {}, {}
     for name in variable_names(channels):
         dtype = np.dtype(np.uint8 if name.startswith("flags") else dn_dtype)
         attrs = ({"long_name": "pixel flags", "flag_masks": list(FLAG_BITS.values()),
                   "flag_meanings": " ".join(FLAG_BITS)} if name.startswith("flags")
                  else {"long_name": "ADC output", "units": "DN"})
-        data[name] = (DIMS, da.zeros(shape, dtype=dtype, chunks=chunks), attrs)
-        encoding[name] = {"chunks": chunks, "compressors": _codecs(name, dtype, dn_codec),
-                          "chunk_key_encoding": {"name": "default", "separator": "."},
-                          "_FillValue": None}
-    coords = {"stage_angle_deg": ("frame", np.asarray(stage_angle_deg, np.float64),
-                                  {"units": "deg", "long_name": "stage angle (truth)"}),
-              "cross_angle_deg": ("frame", np.asarray(cross_angle_deg, np.float64),
-                                  {"units": "deg", "long_name": "cross angle (truth)"})}
-    with _quiet():
-        xr.Dataset(data, coords=coords).to_zarr(path, mode="w-", compute=False, zarr_format=3,
-                                                 consolidated=True, write_empty_chunks=True,
-                                                 encoding=encoding)
+        group.create_array(name, shape=shape, chunks=(chunk_frames, *shape[1:]), dtype=dtype,
+                           compressors=_codecs(name, dtype, dn_codec), fill_value=0,
+                           chunk_key_encoding={"name": "default", "separator": "."},
+                           dimension_names=DIMS, config=_ARRAY_CONFIG,
+                           attributes=attrs | {"coordinates": " ".join(COORDINATES)})
+    for name, values in (("stage_angle_deg", stage_angle_deg),
+                         ("cross_angle_deg", cross_angle_deg)):
+        array = group.create_array(name, shape=(n_frames,), chunks=(n_frames,),
+                                   dtype=np.float64, fill_value=np.nan, dimension_names=("frame",),
+                                   attributes={"units": "deg", "long_name": COORDINATES[name],
+                                               "_FillValue": _NAN_BASE64})
+        array[:] = np.asarray(values, np.float64)
+
+
+COORDINATES = {"cross_angle_deg": "cross angle (truth)", "stage_angle_deg": "stage angle (truth)"}
+_NAN_BASE64 = "AAAAAAAA+H8="
+"""A float64 NaN as xarray writes ``_FillValue`` into Zarr v3 attributes."""
 
 
 class _quiet(warnings.catch_warnings):
@@ -250,8 +258,10 @@ class ExposureReader:
             raise DatasetError(f"{self.path}/{name}: frames {f0}..{f1 - 1} unreadable, a "
                                f"damaged chunk ({one_line(exc)})") from None
 
-    def to_xarray(self) -> xr.Dataset:
+    def to_xarray(self):
         """The store as a lazy xarray.Dataset (Dask arrays, one chunk per store chunk)."""
+        import xarray as xr
+
         with _quiet():
             return xr.open_zarr(self.path, consolidated=True, chunks={})
 
@@ -264,11 +274,11 @@ def store_bytes(path: Path) -> int:
 
 def storage_versions(sunstrip_version: str) -> dict[str, str]:
     """The ``versions`` of an exposure record: sunstrip's and the storage libraries'."""
-    import numcodecs
+    from importlib.metadata import version
 
     return {"sunstrip": sunstrip_version, "numpy": np.__version__,
-            "xarray": xr.__version__, "zarr": zarr.__version__,
-            "numcodecs": numcodecs.__version__}
+            "xarray": version("xarray"), "zarr": zarr.__version__,
+            "numcodecs": version("numcodecs")}
 
 
 UNITS = {"dn": "DN (ADC output)",

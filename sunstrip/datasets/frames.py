@@ -3,10 +3,10 @@
 One single-part scanline image, uncompressed FLOAT channels ``irradiance`` (and
 ``irradiance_y`` for a two-axis head), width = CCD pixels, height = frames (row 0 first),
 and string attributes ``sunstrip_config_hash``, ``sunstrip_units``, ``sunstrip_scene``. Any
-image tool shows it. The manifest records the CRC-32 of the whole file, checked before the
-library parses a byte of it, so a damaged file (any byte, header or pixels) or another
-render's file is one line, never a traceback nor silently wrong values; the header is also
-compared, attribute by attribute, with what this module writes.
+image tool shows it. The header is compared, attribute by attribute, with what this module
+writes before the pixels are read; the manifest records the CRC-32 of the whole file,
+computed beside the library's read, so a damaged file (any byte, header or pixels) or
+another render's file is one line, never a traceback nor silently wrong values.
 
 Notes on the OpenEXR 3.5 Python bindings, learned by experiment:
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import threading
 import zlib
 from pathlib import Path
 
@@ -159,16 +160,32 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
         raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from None
     if start[:4] != EXR_START[:4]:
         raise DatasetError(f"{path}: not an OpenEXR file")
-    if crc32 is not None and (got := file_crc32(path)) != crc32:
-        raise DatasetError(f"{path}: damaged or not this manifest's frames (CRC-32 "
-                           f"{got:08x}, the manifest says {crc32:08x})")
     if start != EXR_START:
         raise DatasetError(f"{path}: not a single-part scanline OpenEXR file (version "
                            f"field {start[4:].hex()})")
-    head = _open(path, header_only=True)
-    _check_header(path, head.header(), names,
-                  _expected_header(n_frames, n_pixels, attributes))
-    exr = _open(path, separate_channels=True, num_threads=THREADS)
+    checksum: dict[str, int] = {}
+    worker = None
+    if crc32 is not None:  # checked beside the library's read (zlib lets go of the GIL)
+        worker = threading.Thread(target=lambda: checksum.update(crc=file_crc32(path)),
+                                  daemon=True)
+        worker.start()
+    try:
+        head = _open(path, header_only=True)
+        _check_header(path, head.header(), names,
+                      _expected_header(n_frames, n_pixels, attributes))
+        exr, error = _open(path, separate_channels=True, num_threads=THREADS), None
+    except DatasetError as exc:
+        exr, error = None, exc
+    if worker is not None:
+        worker.join()
+        got = checksum.get("crc")
+        if got is None:
+            raise DatasetError(f"{path}: cannot read") from None
+        if got != crc32:
+            raise DatasetError(f"{path}: damaged or not this manifest's frames (CRC-32 "
+                               f"{got:08x}, the manifest says {crc32:08x})")
+    if error is not None:
+        raise error
     out = {}
     for name, channel in exr.channels().items():
         pixels = channel.pixels
