@@ -6,6 +6,7 @@ import pytest
 
 from scenes import optics, sun
 from scenes.load import (
+    PRESET_DIR,
     SceneError,
     config_hash,
     load_scene,
@@ -139,3 +140,41 @@ def test_solar_distance_from_the_date(preset):
         replace(preset, {"sun.date": "2026-01-03", "sun.distance_au": 1.0})
     with pytest.raises(SceneError, match=r"sun\.date"):
         replace(preset, {"sun.date": "2026-13-03"})
+
+
+FLOATS = ["lens.length_mm", "lens.focal_length_mm", "lens.center_thickness_mm",
+          "lens.aperture_mm", "sun.spectral_irradiance_1au_w_m2_nm", "detector.read_noise_e",
+          "stray.ccd_reflectance", "sweep.stop_deg"]
+
+
+@pytest.mark.parametrize("key", FLOATS)
+@pytest.mark.parametrize("value", [math.inf, -math.inf, math.nan])
+def test_no_float_of_a_scene_is_infinite_or_nan(preset, key, value):
+    with pytest.raises(SceneError) as err:
+        replace(preset, {key: value})
+    assert key in str(err.value) and "\n" not in str(err.value)
+
+
+def test_an_inf_in_a_toml_file_is_refused_before_any_render(tmp_path):
+    text = (PRESET_DIR / "feng1987.toml").read_text()
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("[lens]\n", "[lens]\nlength_mm = inf\n", 1).replace(
+        "\nlength_mm = 20.0", "\n# length_mm", 1))
+    with pytest.raises(SceneError, match=r"lens\.length_mm: "):
+        load_scene(path)
+
+def test_every_float_field_has_a_finite_upper_and_lower_bound():
+    import annotated_types
+    from pydantic import BaseModel
+
+    from scenes import schema
+
+    for model in vars(schema).values():
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            continue
+        for name, field in model.model_fields.items():
+            if float not in (field.annotation, *getattr(field.annotation, "__args__", ())):
+                continue
+            kinds = {type(m) for m in field.metadata}
+            assert kinds & {annotated_types.Gt, annotated_types.Ge}, f"{model.__name__}.{name}"
+            assert kinds & {annotated_types.Lt, annotated_types.Le}, f"{model.__name__}.{name}"
