@@ -71,10 +71,12 @@ def parse_angles(text: str) -> tuple[float, float, int]:
     return start, stop, count
 
 
-def _progress() -> Progress:
+def _progress(transient: bool = False) -> Progress:
+    """A progress bar on stderr; a transient one leaves nothing behind (so that a job that
+    fails once started prints its one line alone)."""
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), console=console,
-                    transient=False)
+                    transient=transient)
 
 
 @app.command()
@@ -114,7 +116,7 @@ def render(
     if not force and rendered_hash(out) == config_hash(scene):
         console.print(f"{out}: already rendered with this configuration; nothing to do")
         return
-    bar = _progress()
+    bar = _progress(transient=True)
     task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
 
     def start(done: int, total: int) -> None:  # the bar shows once the directory is ours
@@ -150,7 +152,7 @@ def expose(
     if seed < 0:
         raise UsageError(f"--seed: {seed} must be >= 0")
     det = read_detector_table(detector) if detector else None
-    bar = _progress()
+    bar = _progress(transient=True)
     task = bar.add_task("expose", total=None)
 
     def start(n_frames: int) -> None:

@@ -1,16 +1,16 @@
 """The ``expose`` job: ``frames.exr`` through the detector into ``exposed.zarr``.
 
-Worker processes are forked first, while the parent is small; the parent then lays out a
-temporary store and reads the frames (whole, through the OpenEXR library), and hands
-each worker a chunk's frames with its task. A worker exposes whole chunks of the store
-(whole frame blocks of :data:`detector.noise.FRAME_BLOCK` frames, every realization) and
-writes them itself, in parallel, from a background thread (fsynced chunk by chunk when
-durable) while it computes the next; :meth:`~sunstrip.datasets.Dataset.commit_exposure`
-puts the store in place of the old exposure once every chunk is in. Memory stays bounded
-by the frames in the parent and two chunks per worker; an
-interrupted run leaves the old exposure as it was, and running it again gives the same
-values (every frame's noise is a pure function of seed, frame and realization), whatever
-the chunking or the number of workers.
+The parent checks ``frames.exr``'s header (its CRC-32 in the background), lays out a
+temporary store and forks the workers; each worker reads its chunks' frames itself, row
+ranges through the OpenEXR library's scanline reader, exposes them (whole frame blocks of
+:data:`detector.noise.FRAME_BLOCK` frames, every realization) and writes them, in
+parallel, from a background thread (fsynced chunk by chunk when durable) while it
+computes the next; :meth:`~sunstrip.datasets.Dataset.commit_exposure` puts the store in
+place of the old exposure once every chunk is in and the frames' checksum agrees. No
+process holds the sweep: memory is two chunks per worker. An interrupted run leaves the
+old exposure as it was, and running it again gives the same values (every frame's noise
+is a pure function of seed, frame and realization), whatever the chunking or the number
+of workers.
 
 A pixel whose irradiance is NaN or infinite is exposed as zero irradiance and flagged
 :data:`~sunstrip.datasets.NON_FINITE`.
@@ -94,23 +94,25 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         chunk = chunk_frames_for(realizations, m.n_pixels, np.dtype(dtype).itemsize,
                                  FRAME_BLOCK, chunk_blocks)
         n_chunks = -(-m.n_frames // chunk)
+        checksum, rows = ds.frame_rows()
         tmp = ds.exposure_temp()
-        init = (tmp, variable_names(channels), m.n_pixels, convs, noise_seed, realizations,
-                chunk, dtype, durable)
+        init = (tmp, variable_names(channels), rows, irradiance_channels(scene), m.n_frames,
+                m.n_pixels, convs, noise_seed, realizations, chunk, dtype, durable)
         try:
-            with _Chunks(max(1, min(workers or mp.cpu_count(), n_chunks)), init,
-                         ds.lock) as chunks:
-                create_store(tmp, n_frames=m.n_frames, realizations=realizations,
-                             n_pixels=m.n_pixels, channels=channels, dn_dtype=dtype,
-                             chunk_frames=chunk, stage_angle_deg=m.stage_angle_deg,
-                             cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec)
-                frames = ds.frames()
-                sources = [frames[name] for name in irradiance_channels(scene)]
-                if on_start:
-                    on_start(m.n_frames)
-                chunks.run(((i, [s[i * chunk:(i + 1) * chunk] for s in sources])
-                            for i in range(n_chunks)), progress)
-                del frames, sources
+            create_store(tmp, n_frames=m.n_frames, realizations=realizations,
+                         n_pixels=m.n_pixels, channels=channels, dn_dtype=dtype,
+                         chunk_frames=chunk, stage_angle_deg=m.stage_angle_deg,
+                         cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec)
+            if on_start:
+                on_start(m.n_frames)
+            try:
+                with _Chunks(max(1, min(workers or mp.cpu_count(), n_chunks)), init,
+                             ds.lock) as chunks:
+                    chunks.run(range(n_chunks), progress)
+            except DatasetError:
+                checksum.verify()  # a damaged frames.exr says so rather than how it broke
+                raise
+            checksum.verify()  # the frames read were frames.exr's, undamaged
             wall = time.perf_counter() - t0
             record = parse_exposure({
                 "schema_version": SCHEMA_VERSION, "kind": "sunstrip.exposure",
@@ -135,10 +137,9 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
 
 
 class _Chunks:
-    """Where the chunks are exposed: this process, or worker processes forked before the
-    frames are read (so that they hold none of them: each chunk's frames come with its
-    task). The workers forget the directory's lock they inherit (it stays the parent's)
-    and exit if the parent is killed."""
+    """Where the chunks are exposed: this process, or forked worker processes (which
+    forget the directory's lock they inherit: it stays the parent's; and exit if the
+    parent is killed)."""
 
     def __init__(self, n_workers: int, init: tuple, lock):
         self.n_workers = n_workers
@@ -154,7 +155,7 @@ class _Chunks:
         """Expose every task's chunk; return once every chunk is written."""
         if self.pool is None:
             done = map(_chunk_task, tasks)
-        else:  # the tasks are drawn as the workers take them: one chunk's frames in flight
+        else:
             done = self.pool.imap_unordered(_chunk_task, tasks)
         for n in done:
             if progress:
@@ -190,15 +191,16 @@ _WORKER: dict = {}
 """This process's state for :func:`_chunk_task` (see :func:`_start_worker`)."""
 
 
-def _start_worker(store: Path, names: list[str], n_pix: int, convs: list, noise_seed: int,
-                  k: int, chunk: int, dtype: str, durable: bool, lock=None,
-                  barrier=None) -> None:
-    """Allocate two chunks' buffers (one is written in the background while the other is
-    computed); the store is opened by the first task (it is laid out meanwhile)."""
+def _start_worker(store: Path, names: list[str], rows, sources: list[str], n_frames: int,
+                  n_pix: int, convs: list, noise_seed: int, k: int, chunk: int, dtype: str,
+                  durable: bool, lock=None, barrier=None) -> None:
+    """Open the store and this process's reader of frames.exr's rows; allocate two
+    chunks' buffers (one is written in the background while the other is computed)."""
     if lock is not None:
         lock.forget()
         threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
-    _WORKER.update(store=store, writer=None, names=names, convs=convs, durable=durable,
+    _WORKER.update(writer=ChunkWriter(store, names, durable=durable), rows=rows(),
+                   sources=sources, n_frames=n_frames, names=names, convs=convs,
                    noise_seed=noise_seed, k=k, chunk=chunk, barrier=barrier, turn=0,
                    buffers=[{n: np.empty((chunk, k, n_pix), np.uint8 if n.startswith("flags")
                                          else dtype) for n in names} for _ in range(2)])
@@ -222,17 +224,17 @@ def _flush_task(_) -> None:
             _WORKER["barrier"].wait()
 
 
-def _chunk_task(task: tuple[int, list[np.ndarray]]) -> int:
-    """Expose chunk ``i`` of the sources given (its frame blocks, every channel) and hand
-    it to the writer; return its frame count."""
-    i, sources = task
+def _chunk_task(i: int) -> int:
+    """Expose chunk ``i`` (its frame blocks, every channel) and hand it to the writer;
+    return its frame count."""
     w = _WORKER
-    if w["writer"] is None:
-        w["writer"] = ChunkWriter(w["store"], w["names"], durable=w["durable"])
-    lo, n = i * w["chunk"], len(sources[0])
+    lo = i * w["chunk"]
+    hi = min(lo + w["chunk"], w["n_frames"])
+    n = hi - lo
     w["turn"] ^= 1
     out = {name: buf[:n] for name, buf in w["buffers"][w["turn"]].items()}
-    for c, (source, conv) in enumerate(zip(sources, w["convs"], strict=True)):
+    for c, (name, conv) in enumerate(zip(w["sources"], w["convs"], strict=True)):
+        source = w["rows"].read(name, lo, hi)
         dn, flags = out[w["names"][2 * c]], out[w["names"][2 * c + 1]]
         for b0 in range(0, n, FRAME_BLOCK):
             piece = slice(b0, min(b0 + FRAME_BLOCK, n))

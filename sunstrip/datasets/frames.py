@@ -151,6 +151,91 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
         Missing, unreadable, not a single-part scanline OpenEXR file, another checksum,
         truncated or corrupt, or a header, channel or size other than expected.
     """
+    checksum = check_frames(path, names=names, n_frames=n_frames, n_pixels=n_pixels,
+                            attributes=attributes, crc32=crc32)
+    try:
+        exr = _open(path, separate_channels=True, num_threads=THREADS)
+    finally:
+        checksum.verify()  # computed beside the library's read
+    out = {}
+    for name, channel in exr.channels().items():
+        pixels = channel.pixels
+        if not isinstance(pixels, np.ndarray) or pixels.dtype != np.float32 or \
+                pixels.shape != (n_frames, n_pixels):
+            raise DatasetError(f"{path}: channel {name!r} is not {n_frames} x {n_pixels} FLOAT")
+        out[name] = pixels
+    return {name: out[name] for name in names}
+
+
+class FrameRows:
+    """Row ranges of a checked frames.exr, read by the library's scanline reader
+    (``OpenEXR.InputFile``): one process's reader, about 1 ms per thousand frames, with
+    no more of the file in memory than the rows asked for.
+
+    Build it with :func:`frame_rows` (in the process that reads; an OpenEXR file handle
+    does not survive a fork).
+    """
+
+    def __init__(self, path: Path, n_frames: int, n_pixels: int):
+        self.path, self.n_frames, self.n_pixels = Path(path), n_frames, n_pixels
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self._file = OpenEXR.InputFile(str(path))
+        except Exception as exc:
+            raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
+
+    def read(self, name: str, lo: int, hi: int) -> np.ndarray:
+        """Frames ``lo .. hi - 1`` of channel ``name``: (hi - lo, n_pixels) float32."""
+        try:
+            data = self._file.channel(name, scanLine1=lo, scanLine2=hi - 1)
+        except Exception as exc:
+            raise DatasetError(f"{self.path}: rows {lo}..{hi - 1} of {name!r} unreadable "
+                               f"({one_line(exc)})") from None
+        if not 0 <= lo < hi <= self.n_frames or len(data) != (hi - lo) * self.n_pixels * 4:
+            raise DatasetError(f"{self.path}: rows {lo}..{hi - 1} of {name!r}: "
+                               f"{len(data)} bytes")
+        return np.frombuffer(data, np.float32).reshape(hi - lo, self.n_pixels)
+
+
+class Checksum:
+    """A file's CRC-32 computed in a background thread; :meth:`verify` waits for it."""
+
+    def __init__(self, path: Path, expected: int | None):
+        self.path, self.expected, self._got = path, expected, {}
+        self._thread = None
+        if expected is not None:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._got["crc"] = file_crc32(self.path)
+        except OSError as exc:
+            self._got["error"] = one_line(exc.strerror or exc)
+
+    def verify(self) -> None:
+        """Raise DatasetError unless the file's CRC-32 is the one expected."""
+        if self._thread is None:
+            return
+        self._thread.join()
+        if "error" in self._got:
+            raise DatasetError(f"{self.path}: cannot read ({self._got['error']})")
+        if self._got["crc"] != self.expected:
+            raise DatasetError(f"{self.path}: damaged or not this manifest's frames (CRC-32 "
+                               f"{self._got['crc']:08x}, the manifest says "
+                               f"{self.expected:08x})")
+
+
+def check_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
+                 attributes: dict[str, str], crc32: int | None) -> Checksum:
+    """Check frames.exr's start and header now, its CRC-32 in the background: the
+    :class:`Checksum` to :meth:`~Checksum.verify` before trusting what was read.
+
+    Raises
+    ------
+    DatasetError
+        As :func:`read_frames`, for what is checked at once.
+    """
     try:
         with open(path, "rb") as f:
             start = f.read(len(EXR_START))
@@ -163,34 +248,12 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
     if start != EXR_START:
         raise DatasetError(f"{path}: not a single-part scanline OpenEXR file (version "
                            f"field {start[4:].hex()})")
-    checksum: dict[str, int] = {}
-    worker = None
-    if crc32 is not None:  # checked beside the library's read (zlib lets go of the GIL)
-        worker = threading.Thread(target=lambda: checksum.update(crc=file_crc32(path)),
-                                  daemon=True)
-        worker.start()
+    checksum = Checksum(path, crc32)
     try:
         head = _open(path, header_only=True)
         _check_header(path, head.header(), names,
                       _expected_header(n_frames, n_pixels, attributes))
-        exr, error = _open(path, separate_channels=True, num_threads=THREADS), None
-    except DatasetError as exc:
-        exr, error = None, exc
-    if worker is not None:
-        worker.join()
-        got = checksum.get("crc")
-        if got is None:
-            raise DatasetError(f"{path}: cannot read") from None
-        if got != crc32:
-            raise DatasetError(f"{path}: damaged or not this manifest's frames (CRC-32 "
-                               f"{got:08x}, the manifest says {crc32:08x})")
-    if error is not None:
-        raise error
-    out = {}
-    for name, channel in exr.channels().items():
-        pixels = channel.pixels
-        if not isinstance(pixels, np.ndarray) or pixels.dtype != np.float32 or \
-                pixels.shape != (n_frames, n_pixels):
-            raise DatasetError(f"{path}: channel {name!r} is not {n_frames} x {n_pixels} FLOAT")
-        out[name] = pixels
-    return {name: out[name] for name in names}
+    except DatasetError:
+        checksum.verify()  # a damaged file says so first
+        raise
+    return checksum

@@ -15,6 +15,7 @@ holds it shared. Opening replays an interrupted commit and removes stale tempora
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -243,6 +244,26 @@ class Dataset:
                 attributes=frame_attributes(m.config_hash, m.resolved_scene.name),
                 crc32=m.frames_crc32)
         return self._frames
+
+    def frame_rows(self) -> tuple[frames_file.Checksum, functools.partial]:
+        """For a job that reads frames.exr in row ranges (expose's workers): check the
+        header now and the CRC-32 in the background, and give a factory of
+        :class:`~sunstrip.datasets.frames.FrameRows` to call in each reading process.
+        Call ``checksum.verify()`` before trusting what was read.
+
+        Raises
+        ------
+        DatasetError
+            frames.exr is missing, or its header damaged or not the manifest's.
+        """
+        m = self._require_manifest()
+        checksum = frames_file.check_frames(
+            self.frames_path, names=irradiance_channels(m.resolved_scene),
+            n_frames=m.n_frames, n_pixels=m.n_pixels,
+            attributes=frame_attributes(m.config_hash, m.resolved_scene.name),
+            crc32=m.frames_crc32)
+        return checksum, functools.partial(frames_file.FrameRows, self.frames_path,
+                                           m.n_frames, m.n_pixels)
 
     def _require_manifest(self) -> Manifest:
         if self.manifest is None:

@@ -125,7 +125,7 @@ def test_bad_detector_is_one_line_and_leaves_the_dataset(rendered, tmp_path, con
     assert {p.name: p.read_bytes() for p in rendered.iterdir() if p.is_file()} == before
 
 
-@pytest.mark.parametrize("damage", ["missing", "truncated", "not_exr"])
+@pytest.mark.parametrize("damage", ["missing", "truncated", "not_exr", "pixel"])
 def test_bad_frames_file_is_one_line(rendered, tmp_path, damage):
     import shutil
 
@@ -136,6 +136,10 @@ def test_bad_frames_file_is_one_line(rendered, tmp_path, damage):
         frames.unlink()
     elif damage == "truncated":
         frames.write_bytes(frames.read_bytes()[: frames.stat().st_size // 2])
+    elif damage == "pixel":  # the workers read it: the checksum speaks
+        data = bytearray(frames.read_bytes())
+        data[-100] ^= 0x40
+        frames.write_bytes(bytes(data))
     else:
         frames.write_bytes(b"P6\n1 1\n255\n\0\0\0")
     before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
@@ -143,7 +147,10 @@ def test_bad_frames_file_is_one_line(rendered, tmp_path, damage):
     assert result.exit_code == 2
     text = result.output.strip()
     assert "frames.exr" in text and len(text.splitlines()) == 1
+    if damage == "pixel":
+        assert "damaged or not this manifest's frames" in text
     assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    assert not list(run.glob(".*.tmp"))
 
 
 def test_bad_options(rendered):
