@@ -13,7 +13,6 @@ import importlib
 
 from sunstrip.datasets.files import (
     DatasetError,
-    atomic_text_writer,
     atomic_write_bytes,
     atomic_write_json,
     read_json,
@@ -28,7 +27,7 @@ _LAZY = {
     "AngleTable": "angles",
 }
 
-__all__ = ["DatasetError", "atomic_text_writer", "atomic_write_bytes", "atomic_write_json",
+__all__ = ["DatasetError", "atomic_write_bytes", "atomic_write_json",
            "read_json", *_LAZY]
 
 

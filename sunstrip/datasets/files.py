@@ -20,7 +20,6 @@ from typing import Any
 
 __all__ = [
     "DatasetError",
-    "atomic_text_writer",
     "atomic_write_bytes",
     "atomic_write_json",
     "fsync_directory",
@@ -173,12 +172,6 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """
     with _atomic_file(path, "xb") as f:
         f.write(data)
-
-
-def atomic_text_writer(path: str | os.PathLike[str]):
-    """A text file to write in pieces, renamed onto ``path`` (after an fsync) only when
-    the block ends without an exception (for outputs too large to hold in memory)."""
-    return _atomic_file(path, "x", encoding="utf-8", newline="")
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:

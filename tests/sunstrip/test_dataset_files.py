@@ -13,7 +13,6 @@ import pytest
 
 from sunstrip.datasets import (
     DatasetError,
-    atomic_text_writer,
     atomic_write_bytes,
     atomic_write_json,
 )
@@ -57,15 +56,6 @@ def test_atomic_write_json_format_and_bad_values(tmp_path):
             atomic_write_json(path, bad)
     assert json.loads(path.read_text())["angles_rad"] == angles and _names(tmp_path) == [
         "meta.json"]
-
-
-def test_atomic_text_writer_renames_only_a_finished_file(tmp_path):
-    path = tmp_path / "angles.csv"
-    path.write_text("old\n")
-    with pytest.raises(RuntimeError), atomic_text_writer(path) as f:
-        f.write("half a file")
-        raise RuntimeError("interrupted")
-    assert path.read_text() == "old\n" and _names(tmp_path) == ["angles.csv"]
 
 
 def test_a_dead_process_temporary_is_removed_by_the_next_write(tmp_path):
