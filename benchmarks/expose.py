@@ -194,6 +194,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--large", action="store_true", help="add 1e6 frames x 10 (1e7 strips)")
     args = p.parse_args(argv)
+    load_start = os.getloadavg()
     scene = replace(load_scene(), {"render.spp": 16})
     strips = StripTracer(scene).render(np.deg2rad(np.linspace(-1.2, 1.2, 97)), np.arange(97))
     codec_set = (20_000, 10) if args.quick else (200_000, 10)
@@ -248,6 +249,9 @@ def main(argv=None) -> int:
     print("expose benchmark (strips of 150 pixels; target >= 1e6 strips/s on 2 cores)")
     print(f"{'':<44}{'best':>8}{'median':>8}  every run (1e6 strips/s)")
     print("\n".join(lines))
+    print("load average (1, 5, 15 min) at the start {:.2f} {:.2f} {:.2f}, at the end "
+          "{:.2f} {:.2f} {:.2f}: other jobs on the 2 cores lower every rate (the detector-alone "
+          "row shows by how much)".format(*load_start, *os.getloadavg()))
     return 0
 
 
