@@ -188,11 +188,29 @@ def _row(name: str, rates: list[float], note: str = "") -> str:
             f"{runs:<18}{note}")
 
 
+def codec_rows(out: Path, n_frames: int, k: int, strips, scene, repeats: int) -> list[str]:
+    """The DN codecs compared on one dataset (and the chosen one without posix_fadvise)."""
+    make_dataset(out, n_frames, strips, scene)
+    expose_run(out, k, DN_CODEC)  # warm-up, untimed
+    n = n_frames * k
+    lines = [f"DN codecs, {n_frames} frames x {k}, durable (1e6 strips/s: best, median, "
+             "every run; bytes per strip on disk)"]
+    for codec in DN_CODECS:
+        runs = [expose_run(out, k, codec) for _ in range(repeats)]
+        lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs], _cpu(runs, n)))
+    runs = [expose_run(out, k, DN_CODEC, "keep-pages") for _ in range(repeats)]
+    lines.append(_row(f"  {DN_CODEC}, fsynced pages left in the page cache",
+                      [n / r["wall_s"] for r in runs], _cpu(runs, n)))
+    shutil.rmtree(out)
+    return lines
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--large", action="store_true", help="add 1e6 frames x 10 (1e7 strips)")
+    p.add_argument("--no-codecs", action="store_true", help="skip the comparison of codecs")
     args = p.parse_args(argv)
     load_start = os.getloadavg()
     scene = replace(load_scene(), {"render.spp": 16})
@@ -202,23 +220,12 @@ def main(argv=None) -> int:
     lines = []
     tmp = Path(tempfile.mkdtemp(prefix="sunstrip-bench-", dir=Path.cwd()))
     try:
-        out = tmp / "codecs"
-        make_dataset(out, codec_set[0], strips, scene)
-        expose_run(out, codec_set[1], DN_CODEC)  # warm-up, untimed
-        n = codec_set[0] * codec_set[1]
-        lines.append(f"DN codecs, {codec_set[0]} frames x {codec_set[1]}, durable "
-                     f"(1e6 strips/s: best, median, every run; bytes per strip on disk)")
-        for codec in DN_CODECS:
-            runs = [expose_run(out, codec_set[1], codec) for _ in range(args.repeats)]
-            lines.append(_row(f"  {codec}", [n / r["wall_s"] for r in runs], _cpu(runs, n)))
-        runs = [expose_run(out, codec_set[1], DN_CODEC, "keep-pages")
-                for _ in range(args.repeats)]
-        lines.append(_row(f"  {DN_CODEC}, fsynced pages left in the page cache",
-                          [n / r["wall_s"] for r in runs], _cpu(runs, n)))
-        shutil.rmtree(out)
+        for n_frames, k in [] if args.no_codecs else [codec_set]:
+            lines += codec_rows(tmp / "codecs", n_frames, k, strips, scene, args.repeats)
         for n_frames, k in large:
             out = tmp / f"run{n_frames}"
             make_dataset(out, n_frames, strips, scene)
+            expose_run(out, k, DN_CODEC)  # warm-up, untimed
             n = n_frames * k
             lines.append(f"expose {n_frames} frames x {k}, durable")
             size = 0
