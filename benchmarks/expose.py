@@ -185,7 +185,7 @@ def _cpu(runs: list[dict], n: int) -> str:
 def _row(name: str, rates: list[float], note: str = "") -> str:
     runs = " ".join(f"{r / 1e6:.2f}" for r in rates)
     return (f"{name:<44}{max(rates) / 1e6:>8.2f}{statistics.median(rates) / 1e6:>8.2f}  "
-            f"{runs:<18}{note}")
+            f"{runs:<18} {note}")
 
 
 def codec_rows(out: Path, n_frames: int, k: int, strips, scene, repeats: int) -> list[str]:
