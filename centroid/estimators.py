@@ -18,9 +18,10 @@ class StripFlag(enum.IntFlag):
     NO_SUN = 1        # nothing above the threshold
     TRUNCATED = 2     # the image above the threshold touches an end of the array
     SATURATED = 4     # a saturated / clipped pixel lies in the image
+    NON_FINITE = 8    # a pixel's irradiance was not a finite number: no position
 
 
-NO_SUN, TRUNCATED, SATURATED = StripFlag.NO_SUN, StripFlag.TRUNCATED, StripFlag.SATURATED
+NO_SUN, TRUNCATED, SATURATED, NON_FINITE = StripFlag
 #: The default threshold v_g: 10 % of the peak above bias (the paper gives no value; at
 #: 10 % the image covers the paper's "thirty-odd" pixels).
 DEFAULT_THRESHOLD_FRACTION = 0.1

@@ -17,14 +17,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from centroid.calibration import Calibration, fit_calibration
-from centroid.estimators import NO_SUN, SATURATED, TRUNCATED, Estimate
+from centroid.estimators import NO_SUN, NON_FINITE, SATURATED, TRUNCATED, Estimate
 from centroid.registry import EstimatorSpec, Reference, estimate
 from centroid.template import Template
 from scenes.units import ARCMIN
 
 FORMAT = "sunstrip.calibration/2"
 #: Regimes of a strip, by its flags: 0 whole image, 1 and 2 truncated at the low / high
-#: end of the array; -1 unusable (no Sun, saturated).
+#: end of the array; -1 unusable (no Sun, saturated, a non-finite pixel).
 REGIMES = ("whole", "truncated_low", "truncated_high")
 #: Segments in the truncated zones are this fraction of the segment length: there the
 #: centroid's response bends (its slope falls from 1 to about 0.55 over 16'), and a
@@ -52,7 +52,7 @@ def regime_of(est: Estimate, n_pixels: int) -> np.ndarray:
     flag = est.flag
     low = np.nan_to_num(est.position_px, nan=0.0) < (n_pixels - 1) / 2
     reg = np.where((flag & TRUNCATED) > 0, np.where(low, 1, 2), 0)
-    return np.where((flag & (NO_SUN | SATURATED)) > 0, -1, reg).astype(np.int8)
+    return np.where((flag & (NO_SUN | SATURATED | NON_FINITE)) > 0, -1, reg).astype(np.int8)
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,8 @@ class StageCalibration:
     def from_dict(cls, data) -> StageCalibration:
         """Inverse of :meth:`to_dict`; ValueError naming the key on a malformed dict."""
         if not isinstance(data, dict):
-            raise ValueError(f"not a calibration table (a JSON {type(data).__name__})")
+            kind = "null" if data is None else type(data).__name__
+            raise ValueError(f"not a calibration table (a JSON {kind}, not an object)")
         if data.get("format") != FORMAT:
             raise ValueError(f"format: expected {FORMAT!r}, got {data.get('format')!r} "
                              "(run calibrate again)")

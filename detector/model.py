@@ -39,9 +39,10 @@ class PixelFlag(enum.IntFlag):
     FULL_WELL = 1     # the electrons reached the full well
     ADC_HIGH = 2      # the ADC clipped at 2^bits - 1
     ADC_LOW = 4       # the ADC clipped at 0
+    NON_FINITE = 8    # the irradiance was not a finite number (set by expose)
 
 
-FULL_WELL, ADC_HIGH, ADC_LOW = PixelFlag.FULL_WELL, PixelFlag.ADC_HIGH, PixelFlag.ADC_LOW
+FULL_WELL, ADC_HIGH, ADC_LOW, NON_FINITE = PixelFlag
 
 #: How many rms a quoted fluctuation delta is, by ``paper_delta_reading``: 1 sigma; the
 #: maximum fluctuation, 3 sigma (the paper compares its Delta with a measured 3 sigma);

@@ -47,7 +47,7 @@ def _guarded(fn):
     def wrapper(*args, **kwargs):
         from render.variant import VariantError
         from scenes.load import SceneError
-        from sunstrip.dataset import DatasetError
+        from sunstrip.datasets import DatasetError
 
         try:
             return fn(*args, **kwargs)
@@ -73,10 +73,12 @@ def parse_angles(text: str) -> tuple[float, float, int]:
     return start, stop, count
 
 
-def _progress() -> Progress:
+def _progress(transient: bool = False) -> Progress:
+    """A progress bar on stderr; a transient one leaves nothing behind (so that a job that
+    fails once started prints its one line alone)."""
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), console=console,
-                    transient=False)
+                    transient=transient)
 
 
 @app.command()
@@ -91,12 +93,15 @@ def render(
     seed: Annotated[int | None, typer.Option(help="render seed")] = None,
     variant: Annotated[str | None, typer.Option(
         help="Mitsuba variant: llvm_ad_mono (default) or cuda_ad_mono")] = None,
-    force: Annotated[bool, typer.Option(help="replace a dataset of another config")] = False,
+    force: Annotated[bool, typer.Option(help="render again, replacing the dataset (of "
+                                        "another config too) and what was made from it")]
+    = False,
 ):
     """Render the scene's stage sweep to OUT/frames.exr and OUT/manifest.json."""
     from render.variant import use_variant
     from scenes.load import config_hash, load_scene, replace
-    from sunstrip.render_job import existing_hash, run_render
+    from sunstrip.datasets import rendered_hash
+    from sunstrip.render_job import run_render
 
     scene = load_scene(config)
     updates: dict = {}
@@ -110,14 +115,21 @@ def render(
     if updates:
         scene = replace(scene, updates, source="command line")
     use_variant(variant)
-    if not force and existing_hash(out) == config_hash(scene):
+    if not force and rendered_hash(out) == config_hash(scene):
         console.print(f"{out}: already rendered with this configuration; nothing to do")
         return
-    with _progress() as bar:
-        task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
-        manifest = run_render(scene, out, force=force,
-                              on_start=lambda done, total: bar.update(task, completed=done),
+    bar = _progress(transient=True)
+    task = bar.add_task(f"render {scene.name}", total=scene.sweep.n_frames)
+
+    def start(done: int, total: int) -> None:  # the bar shows once the directory is ours
+        bar.update(task, completed=done)
+        bar.start()
+
+    try:
+        manifest = run_render(scene, out, force=force, on_start=start,
                               progress=lambda n, total: bar.advance(task, n))
+    finally:
+        bar.stop()
     console.print(f"wrote {out / 'frames.exr'} ({manifest['n_frames']} frames x "
                   f"{manifest['n_pixels']} pixels, {manifest['wall_time_s']:.1f} s)")
 
@@ -132,15 +144,17 @@ def expose(
         help="TOML file whose [detector] keys replace the scene's")] = None,
     workers: Annotated[int | None, typer.Option(help="processes (default: all CPUs)")] = None,
 ):
-    """Turn RUN_DIR/frames.exr into CCD frames in DN: RUN_DIR/exposed.exr."""
-    from sunstrip.expose_job import EXPOSED, read_detector_table, run_expose
+    """Turn RUN_DIR/frames.exr into CCD frames in DN: RUN_DIR/exposed.zarr."""
+    from sunstrip.datasets import EXPOSED
+    from sunstrip.datasets.exposure import store_bytes
+    from sunstrip.expose_job import read_detector_table, run_expose
 
     if realizations < 1:
         raise UsageError(f"--realizations: {realizations} must be >= 1")
     if seed < 0:
         raise UsageError(f"--seed: {seed} must be >= 0")
     det = read_detector_table(detector) if detector else None
-    bar = _progress()
+    bar = _progress(transient=True)
     task = bar.add_task("expose", total=None)
 
     def start(n_frames: int) -> None:
@@ -148,14 +162,13 @@ def expose(
         bar.start()
 
     try:
-        manifest = run_expose(run_dir, realizations=realizations, noise_seed=seed, detector=det,
-                              detector_source=str(detector), workers=workers, on_start=start,
-                              progress=lambda n: bar.advance(task, n))
+        info = run_expose(run_dir, realizations=realizations, noise_seed=seed, detector=det,
+                          detector_source=str(detector), workers=workers, on_start=start,
+                          progress=lambda n: bar.advance(task, n))
     finally:
         bar.stop()
-    info = manifest["exposure"]
-    size_mib = (run_dir / EXPOSED).stat().st_size / 2**20
-    console.print(f"wrote {run_dir / EXPOSED} ({manifest['n_frames']} frames x "
+    size_mib = store_bytes(run_dir / EXPOSED) / 2**20
+    console.print(f"wrote {run_dir / EXPOSED} ({info['n_frames']} frames x "
                   f"{realizations} realizations, {size_mib:.1f} MiB, "
                   f"{info['wall_time_s']:.2f} s, {info['strips_per_s']:.3g} strips/s)")
 
@@ -236,17 +249,15 @@ def calibrate(
     field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
-    from sunstrip.dataset import atomic_write_json
-    from sunstrip.reduce_job import run_calibrate
+    from sunstrip.reduce_job import calibrate_to
 
     if kind not in ("piecewise_linear", "spline"):
         raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
     if not 0 < segment_arcmin < 1e4:
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0 and finite")
     spec = _spec(estimator, threshold_fraction, threshold)
-    cal = run_calibrate(run_dir, spec, kind=kind, segment_arcmin=segment_arcmin,
-                        channel=channel, field=_field(field))
-    atomic_write_json(out, cal)
+    cal = calibrate_to(run_dir, out, spec, kind=kind, segment_arcmin=segment_arcmin,
+                       channel=channel, field=_field(field))
     regimes = cal["meta"]["regimes"]
     parts = ", ".join(f"{name} {info['segments']} x {info['segment_arcmin']:g}' "
                       f"({info['angles']} angles, {info['rms_residual_arcsec']:.3f}\" rms)"
@@ -260,7 +271,8 @@ def calibrate(
 @_guarded
 def reduce(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
-    out: Annotated[Path, typer.Option("--out", help="CSV of angles to write")],
+    out: Annotated[Path, typer.Option("--out", help="CSV of angles to write (and the "
+                                      "Parquet file beside it)")],
     cal: Annotated[Path | None, typer.Option(
         help="calibration JSON (it fixes the estimator; default: the lens model)")] = None,
     estimator: Annotated[str | None, typer.Option(
@@ -271,9 +283,13 @@ def reduce(
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
     field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
 ):
-    """Reduce every strip of RUN_DIR to an angle: OUT.csv (truth, measured, error, flag)."""
+    """Reduce every strip of RUN_DIR to an angle: OUT.csv and OUT.parquet (truth, measured,
+    error, flag)."""
     from sunstrip.reduce_job import load_calibration, run_reduce
 
+    if cal is not None and out.resolve() in (cal.resolve(), cal.resolve().with_suffix(
+            ".parquet")):
+        raise UsageError(f"--out: {out} would overwrite the calibration it reads ({cal})")
     calibration = load_calibration(cal) if cal else None
     if calibration is not None:
         if estimator is not None or threshold_fraction is not None or threshold is not None:
@@ -284,13 +300,14 @@ def reduce(
                              f"{calibration.meta.get('channel', 'x')}")
     spec = _spec(estimator or "centroid", threshold_fraction, threshold)
     stats = run_reduce(run_dir, spec, calibration, out, channel, field=_field(field))
-    console.print(f"wrote {out}: {stats['strips']} strips ({stats['source']}, "
-                  f"{stats['estimator']}), {stats['valid']} valid ({stats['truncated']} "
+    random = stats["three_sigma_random_arcsec"]
+    console.print(f"wrote {out} and .parquet: {stats['strips']} strips ({stats['source']}), "
+                  f"{stats['estimator']}, {stats['valid']} valid ({stats['truncated']} "
                   f"truncated); error {stats['rms_error_arcsec']:.3f}\" rms, "
                   f"{stats['max_abs_error_arcsec']:.3f}\" max "
                   f"({stats['max_abs_error_untruncated_arcsec']:.3f}\" on whole images), "
-                  f"random 3 sigma {stats['three_sigma_random_arcsec']:.3f}\"",
-                  highlight=False)
+                  "random 3 sigma " + (f"{random:.3f}\"" if random == random
+                                       else "n/a (one realization)"), highlight=False)
 
 
 @app.command()

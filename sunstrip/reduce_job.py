@@ -1,33 +1,41 @@
 """The ``calibrate`` and ``reduce`` jobs: strips of a run directory to positions to angles.
 
-The strips are the exposed DN frames (``exposed.exr``, all realizations, with their
-saturation flags) when the directory has them, else the noise-free irradiance frames.
+The strips are the exposed DN frames (``exposed.zarr``, all realizations, with their
+pixel flags) when the directory has them, else the noise-free irradiance frames; both are
+read through :class:`sunstrip.datasets.Dataset`, the exposure in pieces of whole chunks.
 The reduction is :mod:`centroid.reduction`'s through :mod:`validation.experiment`, the
 same functions ``sunstrip reproduce`` runs: a fixed threshold from the calibration sweep,
 knots in stage angle, a table per regime. Estimators that need a noise-free reference
 (truncation_aware, template, phase) build it from the calibration run's ``frames.exr``;
 the calibration keeps it, so ``reduce`` uses the same one (stretched to the dataset's
-solar disc).
+solar disc). A strip holding a non-finite irradiance value gets the flag
+:data:`centroid.estimators.NON_FINITE` and no position.
 """
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.estimators import NO_SUN, TRUNCATED
+from centroid.estimators import NO_SUN, NON_FINITE, TRUNCATED, Estimate
 from centroid.reduction import Reduction, RegimeSums, StageCalibration, fit_stage_calibration
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec
+from detector.model import PixelFlag
+from scenes.load import replace
 from scenes.schema import Scene
 from scenes.units import ARCMIN, ARCSEC
-from sunstrip.dataset import DatasetError, atomic_text_writer
-from sunstrip.expose_job import EXPOSED, _scene, channel_suffix, frame_pieces, open_exposed
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import FRAMES, load_dataset
+from sunstrip.datasets import (
+    AngleTable,
+    Dataset,
+    DatasetError,
+    atomic_write_json,
+    frame_pieces,
+    read_json,
+)
 from validation.experiment import (
     Experiment,
     build_reduction,
@@ -35,78 +43,120 @@ from validation.experiment import (
     reference_from_frames,
 )
 
+COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
+           "error_arcsec", "position_px", "flag")
+
+
+def channel_suffix(channel: str, scene: Scene) -> str:
+    """"" for the x channel, "_y" for the y channel of a two-axis dataset (else an error)."""
+    if channel == "x":
+        return ""
+    if channel != "y":
+        raise DatasetError(f"--channel: {channel!r} is not x or y")
+    if scene.ccd.channels != "xy":
+        raise DatasetError("--channel: y needs a two-axis dataset (ccd.channels = \"xy\")")
+    return "_y"
+
 
 @dataclass(frozen=True)
 class Strips:
-    """What a run directory holds for one channel, read lazily.
+    """What an open run directory holds for one channel, read piece by piece.
 
     Attributes
     ----------
-    manifest, scene : the run's manifest and scene (with the exposure's detector)
+    run : the directory
+    manifest_hash : its render's config hash
+    scene : the scene (with the exposure's detector)
     frames : noise-free irradiance (n_frames, n_pixels)
-    dn : (n_frames, K, n_pixels) DN, or the frames as (n_frames, 1, n_pixels)
-    flags : flags(f0, f1) -> pixel flags of frames f0 .. f1 - 1, or None
+    n_frames, realizations, chunk_frames : the strips' shape and the store's chunking
+    read : read(f0, f1) -> (strips (f1 - f0, K, n_pixels), pixel flags or None)
     truth_rad : (n_frames,) the channel's truth angle
     source : "exposed" or "irradiance"
     bias_dn : what the reduction subtracts first (the detector's bias; 0 for irradiance)
     """
 
-    manifest: dict
+    run: Path
+    manifest_hash: str
     scene: Scene
     frames: np.ndarray
-    dn: np.ndarray
-    flags: object
+    n_frames: int
+    realizations: int
+    chunk_frames: int
+    read: Callable[[int, int], tuple[np.ndarray, np.ndarray | None]]
     truth_rad: np.ndarray
     source: str
     bias_dn: float
 
     def pieces(self):
-        """(f0, f1) frame ranges of bounded size."""
-        return frame_pieces(self.dn.shape[0], self.dn.shape[1])
+        """(f0, f1) frame ranges of bounded size, on chunk boundaries."""
+        return frame_pieces(self.n_frames, self.realizations, self.chunk_frames)
 
     def estimates(self, reduction: Reduction):
-        """(f0, Estimate) per piece of the strips."""
+        """(f0, Estimate) per piece; strips with a non-finite pixel flagged NON_FINITE."""
         for f0, f1 in self.pieces():
-            strips = np.asarray(self.dn[f0:f1], np.float32)
-            yield f0, reduction.positions(strips, None if self.flags is None
-                                          else self.flags(f0, f1))
+            strips, flags = self.read(f0, f1)
+            bad = None
+            if flags is not None and (flags & PixelFlag.NON_FINITE).any():
+                bad = ((flags & PixelFlag.NON_FINITE) != 0).any(axis=-1)
+                flags = flags & np.uint8(~PixelFlag.NON_FINITE & 0xFF)
+            est = reduction.positions(np.asarray(strips, np.float32), flags)
+            if bad is not None:
+                est = Estimate(np.where(bad, np.nan, est.position_px),
+                               est.flag | np.where(bad, NON_FINITE, 0).astype(np.uint8))
+            yield f0, est
 
 
-def open_strips(out: Path, channel: str = "x") -> Strips:
-    """The strips of ``out`` for ``channel`` ("y": a two-axis dataset's cross channel)."""
-    manifest, frames = load_dataset(out)
-    suffix = channel_suffix(channel, manifest)
-    if suffix:
-        frames, _ = read_channel(out / FRAMES, "irradiance" + suffix)
-    exposed = (out / EXPOSED).exists() and "exposure" in manifest
-    detector = manifest["exposure"]["detector"] if exposed else None
-    scene = _scene(manifest, detector, source=f"{out}: exposure")
-    if exposed:
-        _, dn, flags = open_exposed(out, channel)
-    else:
-        dn, flags = np.asarray(frames)[:, None, :], None
+def open_strips(ds: Dataset, channel: str = "x") -> Strips:
+    """The strips of an open run directory for ``channel`` ("y": a two-axis dataset's cross
+    channel). They stay readable while ``ds`` is open."""
+    m = ds.manifest
+    suffix = channel_suffix(channel, m.resolved_scene)
+    frames = ds.frames()["irradiance" + suffix]
+    exposure = ds.exposure()
     key = "cross_angle_deg" if suffix else "stage_angle_deg"
-    truth = np.deg2rad(np.asarray(manifest[key], dtype=np.float64))
-    return Strips(manifest, scene, np.asarray(frames), dn, flags, truth,
-                  "exposed" if exposed else "irradiance",
-                  scene.detector.bias_dn if exposed else 0.0)
+    truth = np.deg2rad(np.asarray(getattr(m, key), dtype=np.float64))
+    if exposure is not None:
+        r = exposure.record
+        scene = replace(m.resolved_scene, {f"detector.{k}": v for k, v in r.detector.items()},
+                        source=f"{ds.path}: exposure record")
+
+        def read(f0, f1):
+            return (exposure.read("dn" + suffix, f0, f1),
+                    exposure.read("flags" + suffix, f0, f1))
+
+        return Strips(ds.path, m.config_hash, scene, frames, m.n_frames, r.realizations,
+                      r.chunk_frames, read, truth, "exposed", scene.detector.bias_dn)
+
+    def read_frames(f0, f1):
+        strips = frames[f0:f1, None, :]
+        bad = ~np.isfinite(strips)
+        if not bad.any():
+            return strips, None
+        return (np.where(bad, np.float32(0), strips),
+                bad.astype(np.uint8) * np.uint8(PixelFlag.NON_FINITE))
+
+    return Strips(ds.path, m.config_hash, m.resolved_scene, frames, m.n_frames, 1, 1,
+                  read_frames, truth, "irradiance", 0.0)
 
 
 def _reduction(strips: Strips, spec: EstimatorSpec) -> Reduction:
     """The reduction ``strips`` define for ``spec``: threshold from their median peak."""
     reference = None
     if spec.name in NEEDS_REFERENCE:
+        finite = np.isfinite(strips.frames).all(axis=1)
         try:
-            reference = reference_from_frames(strips.frames)
+            reference = reference_from_frames(strips.frames[finite])
         except ValueError as exc:
-            raise DatasetError(f"{FRAMES}: {exc}") from exc
-    peaks = np.concatenate([peaks_above(strips.dn[f0:f1], strips.bias_dn).ravel()
-                            for f0, f1 in strips.pieces()])
+            raise DatasetError(f"{strips.run}/frames.exr: {exc}") from exc
+    peaks = [peaks_above(s, strips.bias_dn).ravel()
+             for s, _ in (strips.read(f0, f1) for f0, f1 in strips.pieces())]
+    peaks = np.concatenate(peaks)
     try:
-        return build_reduction(spec, peaks, strips.scene, bias_dn=strips.bias_dn,
-                               reference=reference, weighted=strips.source == "exposed")
+        return build_reduction(spec, peaks[np.isfinite(peaks)], strips.scene,
+                               bias_dn=strips.bias_dn, reference=reference,
+                               weighted=strips.source == "exposed")
     except ValueError as exc:
-        raise DatasetError(f"calibrate: {exc}") from exc
+        raise DatasetError(f"{strips.run}: {exc}") from exc
 
 
 def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_linear",
@@ -114,57 +164,43 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
                   field: str = "whole") -> dict:
     """Fit a calibration to the run's sweep: every realization of every angle, a table per
     regime (``field = "untruncated"``: whole images only). Returns its JSON dict."""
-    strips = open_strips(out, channel)
-    reduction = _reduction(strips, spec)
-    sums = RegimeSums(len(strips.truth_rad))
-    for f0, est in strips.estimates(reduction):
-        sums.add(f0, est, strips.scene.ccd.n_pixels)
+    with Dataset.open(out, job="calibrate") as ds:
+        strips = open_strips(ds, channel)
+        reduction = _reduction(strips, spec)
+        sums = RegimeSums(strips.n_frames)
+        for f0, est in strips.estimates(reduction):
+            sums.add(f0, est, strips.scene.ccd.n_pixels)
     try:
         cal = fit_stage_calibration(
             sums, strips.truth_rad, reduction, strips.scene.ccd.n_pixels,
             segment_rad=segment_arcmin * ARCMIN, kind=kind, field=field,
             meta={"source": strips.source, "run": str(out), "channel": channel,
-                  "config_hash": strips.manifest["config_hash"],
+                  "config_hash": strips.manifest_hash,
                   "semidiameter_arcsec": strips.scene.sun.semidiameter_arcsec})
     except ValueError as exc:
         raise DatasetError(f"calibrate {out}: {exc}") from exc
     return cal.to_dict()
 
 
+def calibrate_to(out: Path, cal_path: Path, spec: EstimatorSpec, **options) -> dict:
+    """:func:`run_calibrate`, written to ``cal_path`` while the run directory is held
+    (no render replaces its frames between the fit and the file); returns the table."""
+    with Dataset.open(out, job="calibrate") as ds:
+        ds.check_output(cal_path, "--out")
+        cal = run_calibrate(out, spec, **options)
+        atomic_write_json(cal_path, cal)
+    return cal
+
+
 def load_calibration(path: Path) -> StageCalibration:
-    """A calibration JSON file, or DatasetError with one line."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a calibration JSON file ({exc})") from exc
+    """A calibration JSON file, or DatasetError with one line naming the file and field."""
+    data = read_json(Path(path))
     try:
         return StageCalibration.from_dict(data)
-    except (ValueError, AttributeError, TypeError) as exc:
-        raise DatasetError(f"{path}: {exc}") from exc
-
-
-def _fixed6(values: np.ndarray) -> list[str]:
-    """"%.6f" of each value, "" for NaN."""
-    return ["" if v != v else f"{v:.6f}" for v in values.tolist()]
-
-
-def _csv_lines(f0: int, f1: int, k: int, deg, truth_arcsec, measured_arcsec, err_arcsec, pos,
-               flag) -> list[str]:
-    """The CSV lines of frames f0 .. f1 - 1 (all realizations), column by column."""
-    frame = np.repeat(np.arange(f0, f1), k)
-    cols = [list(map(str, frame.tolist())),
-            list(map(str, np.tile(np.arange(k), f1 - f0).tolist())),
-            [repr(v) for v in deg[frame].tolist()],
-            [f"{v:.6f}" for v in truth_arcsec[frame].tolist()],
-            _fixed6(measured_arcsec[f0:f1].ravel()), _fixed6(err_arcsec[f0:f1].ravel()),
-            _fixed6(pos[f0:f1].ravel()), list(map(str, flag[f0:f1].ravel().tolist()))]
-    return [",".join(row) + "\n" for row in zip(*cols, strict=True)]
-
-
-COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
-           "error_arcsec", "position_px", "flag")
+    except (ValueError, AttributeError, KeyError, TypeError, IndexError) as exc:
+        reason = f"missing key {exc}" if isinstance(exc, KeyError) else " ".join(
+            str(exc).split())
+        raise DatasetError(f"{path}: {reason}") from exc
 
 
 def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorSpec,
@@ -181,7 +217,7 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
         reduction = cal.reduction.for_disc(scale)
     else:
         reduction = _reduction(strips, spec)
-    n, k = strips.dn.shape[:2]
+    n, k = strips.n_frames, strips.realizations
     pos, flag = np.empty((n, k)), np.empty((n, k), np.uint8)
     angle = np.empty((n, k))
     s = strips.scene
@@ -208,37 +244,59 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
 
 def run_reduce(out: Path, spec: EstimatorSpec, cal: StageCalibration | None, csv_path: Path,
                channel: str = "x", field: str = "whole") -> dict:
-    """Angles of every strip to ``csv_path``; returns summary statistics (arcsec)."""
-    strips = open_strips(out, channel)
-    exp, pos, flag = reduce_strips(strips, cal, spec, field)
+    """Angles of every strip to ``csv_path`` and the Parquet file beside it
+    (``.parquet``); returns summary statistics (arcsec)."""
+    table = Path(csv_path)
+    if table.suffix == ".parquet":
+        raise DatasetError(f"--out: {csv_path} should be the CSV's name; the Parquet file is "
+                           "written beside it")
+    with Dataset.open(out, job="reduce") as ds:  # held: no render replaces the frames meanwhile
+        for path in (table, table.with_suffix(".parquet")):
+            ds.check_output(path, "--out")
+        strips = open_strips(ds, channel)
+        exp, pos, flag = reduce_strips(strips, cal, spec, field)
+        _write_angles(table, strips, exp, pos, flag, channel, cal)
+    return _stats(strips, exp, flag, field)
+
+
+def _write_angles(table: Path, strips: Strips, exp: Experiment, pos, flag, channel: str,
+                  cal: StageCalibration | None) -> None:
     n, k = pos.shape
     err = exp.calibrated_arcsec
-    angle = err + (strips.truth_rad / ARCSEC)[:, None]
+    truth_arcsec = strips.truth_rad / ARCSEC
+    angle = err + truth_arcsec[:, None]
     deg = np.rad2deg(strips.truth_rad)
-    with atomic_text_writer(csv_path) as f:
-        # the y channel measures the cross angle: its column says so
-        f.write(",".join(COLUMNS if channel == "x" else
-                         ("cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS))
-                + "\n")
-        for f0, f1 in strips.pieces():
-            f.writelines(_csv_lines(f0, f1, k, deg, strips.truth_rad / ARCSEC, angle, err, pos,
-                                    flag))
+    # the y channel measures the cross angle: its column says so
+    names = COLUMNS if channel == "x" else tuple(
+        "cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS)
+    meta = {"run": str(strips.run), "config_hash": strips.manifest_hash,
+            "source": strips.source, "channel": channel, "estimator": exp.estimator,
+            "calibration": "lens model" if cal is None else "calibration table"}
+    with AngleTable(table, names, meta) as writer:
+        for f0, f1 in frame_pieces(n, k):
+            frame = np.repeat(np.arange(f0, f1), k)
+            writer.write(dict(zip(names, (
+                frame, np.tile(np.arange(k), f1 - f0), deg[frame], truth_arcsec[frame],
+                angle[f0:f1].ravel(), err[f0:f1].ravel(), pos[f0:f1].ravel(),
+                flag[f0:f1].ravel()), strict=True)))
+
+
+def _stats(strips: Strips, exp: Experiment, flag: np.ndarray, field: str) -> dict:
+    err = exp.calibrated_arcsec
     ok = np.isfinite(err)
     e = err[ok]
     stats = {"source": strips.source, "estimator": exp.estimator, "field": field,
-             "strips": int(n * k), "valid": int(ok.sum()),
+             "strips": int(err.size), "valid": int(ok.sum()),
              "no_sun": int(((flag & NO_SUN) > 0).sum()),
-             "truncated": int(exp.truncated.sum())}
+             "truncated": int(exp.truncated.sum()),
+             "non_finite": int(((flag & NON_FINITE) > 0).sum())}
+    keys = ("mean_error_arcsec", "rms_error_arcsec", "max_abs_error_arcsec",
+            "max_abs_error_untruncated_arcsec", "three_sigma_random_arcsec",
+            "three_sigma_total_arcsec")
     if not e.size:
-        return stats | dict.fromkeys(("mean_error_arcsec", "rms_error_arcsec",
-                                      "max_abs_error_arcsec", "max_abs_error_untruncated_arcsec",
-                                      "three_sigma_random_arcsec", "three_sigma_total_arcsec"),
-                                     float("nan"))
-    return stats | {"mean_error_arcsec": float(e.mean()),
-                    "rms_error_arcsec": float(np.sqrt(np.mean(e**2))),
-                    "max_abs_error_arcsec": exp.max_error(),
-                    "max_abs_error_untruncated_arcsec": exp.max_error(whole_field=False)
-                    if (ok & ~exp.truncated).any() else float("nan"),
-                    "three_sigma_random_arcsec": 3 * exp.random_sigma(whole_field=True),
-                    "three_sigma_total_arcsec": exp.three_sigma()}
-
+        return stats | dict.fromkeys(keys, float("nan"))
+    whole = (ok & ~exp.truncated).any()
+    return stats | dict(zip(keys, (
+        float(e.mean()), float(np.sqrt(np.mean(e**2))), exp.max_error(),
+        exp.max_error(whole_field=False) if whole else float("nan"),
+        3 * exp.random_sigma(whole_field=True), exp.three_sigma()), strict=True))

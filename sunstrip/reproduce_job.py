@@ -22,7 +22,7 @@ from detector.model import conversion
 from detector.noise import expose_frames
 from render.sun import disc_model
 from scenes.load import load_scene, replace
-from sunstrip.dataset import atomic_write_bytes, atomic_write_json
+from sunstrip.datasets import atomic_write_bytes, atomic_write_json
 from sunstrip.reproduce_plan import (
     DERIVATIVE_STEP_PX,
     FULL,

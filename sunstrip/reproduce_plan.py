@@ -15,8 +15,8 @@ import numpy as np
 
 from scenes.load import config_hash, replace
 from scenes.schema import Scene
-from sunstrip.exr_read import read_channel
-from sunstrip.render_job import FRAMES, existing_hash, load_dataset, run_render
+from sunstrip.datasets import Dataset, rendered_hash
+from sunstrip.render_job import run_render
 from validation import tolerances
 
 
@@ -171,7 +171,7 @@ def run_dir(scene: Scene, cache: Path, label: str) -> Path:
 def cached_run(scene: Scene, cache: Path, label: str) -> Path:
     """The run directory of ``scene`` under ``cache``, rendered once per config hash."""
     out = run_dir(scene, cache, label)
-    if existing_hash(out) != config_hash(scene):
+    if rendered_hash(out) != config_hash(scene):
         run_render(scene, out, force=True)
     return out
 
@@ -183,13 +183,13 @@ def execute(requests, scene: Scene, sizes: Sizes, cache: Path,
     done = {}
     for req in requests:
         sc = req.scene(scene, sizes)
-        hit = existing_hash(run_dir(sc, cache, req.label)) == config_hash(sc)
-        out = cached_run(sc, cache, req.label)
-        manifest, frames = load_dataset(out)
-        channels = {"x": np.asarray(frames)}
+        hit = rendered_hash(run_dir(sc, cache, req.label)) == config_hash(sc)
+        with Dataset.open(cached_run(sc, cache, req.label)) as ds:
+            frames, m = ds.frames(), ds.manifest
+        channels = {"x": frames["irradiance"]}
         if sc.ccd.channels == "xy":
-            channels["y"] = np.asarray(read_channel(out / FRAMES, "irradiance_y")[0])
-        done[req.label] = Render(sc, channels, np.deg2rad(np.asarray(manifest["stage_angle_deg"])),
-                                 float(manifest.get("wall_time_s", 0.0)), hit)
+            channels["y"] = frames["irradiance_y"]
+        done[req.label] = Render(sc, channels, np.deg2rad(np.asarray(m.stage_angle_deg)),
+                                 float(m.wall_time_s), hit)
         step(f"render: {req.label}" + (" (cached)" if hit else ""))
     return done
