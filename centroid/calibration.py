@@ -75,7 +75,7 @@ class Calibration:
             values = np.asarray(data["values_rad"], dtype=np.float64)
             degree = int(data["degree"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"knots_px/values_rad/degree: {exc}") from None
+            raise ValueError(f"knots_px/values_rad/degree: {exc}") from exc
         if knots.ndim != 1 or len(knots) < 2 or np.any(np.diff(knots) <= 0):
             raise ValueError("knots_px: need >= 2 strictly increasing positions")
         expected = len(knots) if kind == "piecewise_linear" else len(knots) + degree - 1

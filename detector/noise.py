@@ -1,8 +1,9 @@
 """Temporal noise streams: reproducible, independent per frame and realization.
 
-A ``SeedSequence`` per frame costs ~12-20 us to build on the 2-core machine, which alone
-caps a pipeline at < 1e5 strips/s. Frames are therefore grouped in fixed blocks of
-:data:`FRAME_BLOCK` consecutive frames, each block with a stream of its own:
+A ``SeedSequence`` per frame costs more to build than exposing the frame (measured in
+``benchmarks/expose.py``; figures in docs/benchmarks.md). Frames are therefore grouped
+in fixed blocks of :data:`FRAME_BLOCK` consecutive frames, each block with a stream of
+its own:
 
 * Gaussian shot noise (the default): block b draws from
   ``Generator(SFC64(SeedSequence(noise_seed, (2, b))))``; realization r takes the r-th
@@ -19,8 +20,8 @@ A two-axis head's y channel appends ``1`` to these keys: a stream of its own. Fr
 are independent (disjoint stretches of one stream, or different streams).
 
 The Gaussian draws are :func:`standard_normal`: the Box-Muller transform of the
-generator's raw bits, 2.9x faster than ``Generator.standard_normal`` (the ziggurat) on
-the 2-core machine, and exact to 6.77 sigma.
+generator's raw bits, faster than ``Generator.standard_normal`` (the ziggurat; the
+figures are in docs/benchmarks.md), and exact to 6.77 sigma.
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ def use_variant(name: str | None = None):
         try:
             mi.set_variant(name)
         except Exception as exc:
-            raise VariantError(f"variant: cannot start {name!r} ({exc})") from None
+            raise VariantError(f"variant: cannot start {name!r} ({exc})") from exc
     return mi
 
 

@@ -48,13 +48,13 @@ def load_scene(name_or_path: str | Path = DEFAULT_PRESET) -> Scene:
     path = resolve_path(name_or_path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    except FileNotFoundError as err:
         raise SceneError(f"{path}: no such scene file or preset "
-                         f"(presets: {', '.join(presets())})") from None
+                         f"(presets: {', '.join(presets())})") from err
     except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"{path}: cannot read ({exc})") from None
+        raise SceneError(f"{path}: cannot read ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: not valid TOML ({exc})") from None
+        raise SceneError(f"{path}: not valid TOML ({exc})") from exc
     return scene_from_dict(data, source=str(path))
 
 
@@ -63,7 +63,7 @@ def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> Scene:
     try:
         return Scene.model_validate(data)
     except ValidationError as exc:
-        raise SceneError(f"{source}: {_one_line(exc)}") from None
+        raise SceneError(f"{source}: {_one_line(exc)}") from exc
 
 
 def scene_from_resolved(resolved: dict[str, Any], source: str = "<manifest>") -> Scene:

@@ -67,6 +67,12 @@ def paraxial_back_focal_distance_mm(focal_length_mm: float, thickness_mm: float,
     return focal_length_mm - thickness_mm / index
 
 
+def normal_transmittance(index: float, faces: int = 2) -> float:
+    """Power transmittance at normal incidence through ``faces`` uncoated faces of a glass
+    of relative ``index``: (1 - ((n - 1) / (n + 1))^2)^faces (no absorption)."""
+    return (1.0 - ((index - 1.0) / (index + 1.0)) ** 2) ** faces
+
+
 def fresnel_transmittance(cos_i, eta):
     """Unpolarised Fresnel power transmittance at a dielectric interface.
 

@@ -285,8 +285,9 @@ class Detector(_Frozen):
     dark_current_e_per_s: float = Field(ge=0, le=1e9)
     dark_nonuniformity_sigma: float = Field(0.0, ge=0, le=1, description="relative rms DSNU")
     read_noise_e: float = Field(ge=0, le=1e6)
-    full_well_e: float = Field(gt=0, le=1e9)
-    gain_e_per_dn: float = Field(gt=0, le=1e6)
+    full_well_e: float = Field(ge=1, le=1e9)
+    gain_e_per_dn: float = Field(ge=1e-3, le=1e6, description="a CCD's conversion gain: "
+                                 "0.1 to 1000 e-/DN in practice")
     bias_dn: float = Field(ge=0, le=1e6)
     adc_bits: int = Field(ge=4, le=24)
     shot_noise: Literal["gaussian", "poisson"] = "gaussian"
@@ -343,10 +344,19 @@ class Scene(_Frozen):
         """Angle one pixel subtends at the nominal focal length (arcsec): pitch / f."""
         return self.ccd.pitch_um * 1e-3 / self.lens.focal_length_mm / sun.ARCSEC
 
+    @property
+    def half_field_deg(self) -> float:
+        """Half the field of view (deg): atan(n p / 2 / f)."""
+        return math.degrees(math.atan(self.ccd.n_pixels * self.ccd.pitch_um * 1e-3 / 2
+                                      / self.lens.focal_length_mm))
+
+    @property
+    def lens_transmittance(self) -> float:
+        """The lens's two faces at normal incidence, at the render wavelength."""
+        return optics.normal_transmittance(self.lens.index_at(self.sun.wavelength_nm))
+
     @model_validator(mode="after")
     def _fits(self) -> Scene:
-        half_field = math.atan(self.ccd.n_pixels * self.ccd.pitch_um * 1e-3 / 2
-                               / self.lens.focal_length_mm)
-        if half_field > math.radians(60):
+        if self.half_field_deg > 60:
             raise ValueError("ccd.n_pixels: the array spans more than +-60 deg of field")
         return self

@@ -13,7 +13,6 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -26,23 +25,64 @@ from rich.table import Table
 
 from centroid.registry import NAMES
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Physically based simulator of linear-CCD sun sensors.")
-console = Console(stderr=True)
-out_console = Console()
+# no markup and no emoji codes in anything printed: values are echoed as they are
+console = Console(stderr=True, markup=False, emoji=False,)
+out_console = Console(markup=False, emoji=False,)
+#: Set by ``--debug``: an error prints its whole chain of causes and the traceback.
+DEBUG = {"on": False}
+#: What an interrupted command leaves, by command.
+INTERRUPTED = {
+    "render": "finished batches are kept; the same command resumes from them",
+    "expose": "nothing was committed; the previous exposure, if any, is intact",
+    "trade": "finished points are cached; the same command computes only the others",
+    "reproduce": "finished renders are cached; the same command reuses them",
+}
 
 
 class UsageError(ValueError):
     """A bad command-line value; the message names the option."""
 
 
-def _fail(message: str, code: int = 2):
-    console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+def _version(value: bool) -> None:
+    if value:
+        from sunstrip import __version__
+
+        out_console.print(f"sunstrip {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    debug: Annotated[bool, typer.Option(
+        "--debug", help="on an error, print the whole cause and traceback")] = False,
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="print the version")] = False,
+) -> None:
+    """Physically based simulator of linear-CCD sun sensors."""
+    DEBUG["on"] = debug
+
+
+def _fail(message: str, code: int = 2, exc: BaseException | None = None):
+    if DEBUG["on"] and exc is not None:
+        import traceback
+
+        console.print("".join(traceback.format_exception(exc)).rstrip())
+    console.print(f"error: {' '.join(str(message).split())}", soft_wrap=True)
     raise typer.Exit(code)
 
 
+def _os_message(exc: OSError) -> str:
+    """One line for an operating-system error: the file, the reason."""
+    name = exc.filename or getattr(exc, "target", None)
+    reason = exc.strerror or str(exc)
+    return f"{name}: {reason}" if name else f"{reason} (errno {exc.errno})"
+
+
 def _guarded(fn):
-    """Turn the known error types into one line and a non-zero exit, never a traceback."""
+    """Turn the known error types into one line and a non-zero exit, never a traceback
+    (``--debug`` adds the cause)."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from render.variant import VariantError
@@ -52,11 +92,12 @@ def _guarded(fn):
         try:
             return fn(*args, **kwargs)
         except (SceneError, DatasetError, VariantError, UsageError) as exc:
-            _fail(str(exc))
-        except KeyboardInterrupt:
-            _fail("interrupted; finished batches are kept, run the same command to resume", 130)
+            _fail(str(exc), exc=exc)
+        except KeyboardInterrupt as exc:
+            left = INTERRUPTED.get(fn.__name__, "nothing was committed")
+            _fail(f"interrupted; {left}", 130, exc)
         except OSError as exc:
-            _fail(f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}")
+            _fail(_os_message(exc), exc=exc)
     return wrapper
 
 
@@ -67,16 +108,17 @@ def parse_angles(text: str) -> tuple[float, float, int]:
         if len(parts) != 3:
             raise ValueError
         start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError:
+    except ValueError as err:
         raise UsageError(f"--angles-deg: {text!r} is not START:STOP:COUNT "
-                         "(degrees, degrees, integer)") from None
+                         "(degrees, degrees, integer)") from err
     return start, stop, count
 
 
 def _progress(transient: bool = False) -> Progress:
     """A progress bar on stderr; a transient one leaves nothing behind (so that a job that
     fails once started prints its one line alone)."""
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+    return Progress(TextColumn("{task.description}", markup=False), BarColumn(),
+                    MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), console=console,
                     transient=transient)
 
@@ -153,6 +195,8 @@ def expose(
         raise UsageError(f"--realizations: {realizations} must be >= 1")
     if seed < 0:
         raise UsageError(f"--seed: {seed} must be >= 0")
+    if workers is not None and workers < 1:
+        raise UsageError(f"--workers: {workers} must be >= 1")
     det = read_detector_table(detector) if detector else None
     bar = _progress(transient=True)
     task = bar.add_task("expose", total=None)
@@ -179,11 +223,13 @@ def inspect(
     run_dir: Annotated[Path, typer.Argument(help="a run directory")],
     ptc: Annotated[bool, typer.Option(
         "--ptc", help="draw the photon transfer curve of the dataset's detector")] = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="directory for the figures (default: the run directory)")] = None,
 ):
-    """Summarise a run directory; draw RUN_DIR/strips.png (and exposed.png, ptc.png)."""
+    """Summarise a run directory; draw strips.png (and exposed.png, ptc.png)."""
     from sunstrip.inspect_job import photon_transfer_check, summary
 
-    title, rows, written = summary(run_dir)
+    title, rows, written = summary(run_dir, out)
     table = Table(title=f"{run_dir}  ({title})", show_header=False)
     for k, v in rows:
         table.add_row(k, v)
@@ -191,7 +237,7 @@ def inspect(
     out_console.print(f"wrote {', '.join(map(str, written))}")
     if not ptc:
         return
-    check = photon_transfer_check(run_dir)
+    check = photon_transfer_check(run_dir, out)
     if check.note:
         console.print(check.note)
     table = Table(title="photon transfer curve", show_header=True)
@@ -214,6 +260,12 @@ def _spec(estimator: str, threshold_fraction: float | None, threshold: float | N
                              if threshold_fraction is None else threshold_fraction)
     except ValueError as exc:
         raise UsageError(f"--{exc}") from exc
+
+
+def _channel(channel: str) -> str:
+    if channel not in ("x", "y"):
+        raise UsageError(f"--channel: {channel!r} is not x or y")
+    return channel
 
 
 def _field(field: str) -> str:
@@ -247,9 +299,13 @@ def calibrate(
         help="segment length in stage angle (arcmin); half of it where truncated")] = 5.0,
     channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
     field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
+    test: Annotated[Path | None, typer.Option(
+        help="an independent sweep (another run directory) to score the calibration on")]
+    = None,
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
-    from sunstrip.reduce_job import calibrate_to
+    from centroid.reduction import StageCalibration
+    from sunstrip.reduce_job import calibrate_to, score_calibration
 
     if kind not in ("piecewise_linear", "spline"):
         raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
@@ -257,14 +313,20 @@ def calibrate(
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0 and finite")
     spec = _spec(estimator, threshold_fraction, threshold)
     cal = calibrate_to(run_dir, out, spec, kind=kind, segment_arcmin=segment_arcmin,
-                       channel=channel, field=_field(field))
+                       channel=_channel(channel), field=_field(field))
     regimes = cal["meta"]["regimes"]
     parts = ", ".join(f"{name} {info['segments']} x {info['segment_arcmin']:g}' "
                       f"({info['angles']} angles, {info['rms_residual_arcsec']:.3f}\" rms)"
                       for name, info in regimes.items())
     console.print(f"wrote {out}: {spec.name}, threshold "
                   f"{cal['reduction']['estimator']['threshold']:.4g} "
-                  f"({cal['meta']['source']}); {kind} tables: {parts}", highlight=False)
+                  f"({cal['meta']['source']}); {kind} tables: {parts}")
+    if test is not None:
+        stats = score_calibration(test, StageCalibration.from_dict(cal), field, channel)
+        console.print(f"out of sample, on {test}: {stats['valid']} of {stats['strips']} "
+                      f"strips, error {stats['rms_error_arcsec']:.3f}\" rms, "
+                      f"{stats['max_abs_error_arcsec']:.3f}\" max, random 3 sigma "
+                      f"{stats['three_sigma_random_arcsec']:.3f}\"")
 
 
 @app.command()
@@ -290,6 +352,7 @@ def reduce(
     if cal is not None and out.resolve() in (cal.resolve(), cal.resolve().with_suffix(
             ".parquet")):
         raise UsageError(f"--out: {out} would overwrite the calibration it reads ({cal})")
+    _channel(channel)
     calibration = load_calibration(cal) if cal else None
     if calibration is not None:
         if estimator is not None or threshold_fraction is not None or threshold is not None:
@@ -307,7 +370,7 @@ def reduce(
                   f"{stats['max_abs_error_arcsec']:.3f}\" max "
                   f"({stats['max_abs_error_untruncated_arcsec']:.3f}\" on whole images), "
                   "random 3 sigma " + (f"{random:.3f}\"" if random == random
-                                       else "n/a (one realization)"), highlight=False)
+                                       else "n/a (one realization)"),)
 
 
 @app.command()
@@ -328,7 +391,7 @@ def reproduce(
         task = bar.add_task("reproduce", total=None)
 
         def progress(message: str, done: int, total: int) -> None:
-            bar.update(task, description=escape(message), completed=done, total=total)
+            bar.update(task, description=message, completed=done, total=total)
 
         summary = run_reproduce(preset, out, quick=quick, progress=progress)
         bar.update(task, description="reproduce: done")
@@ -339,16 +402,21 @@ def reproduce(
                   f"{summary['calibrated_max_error_arcsec']:.2f}\" over the field "
                   f"({summary['estimator']}), random 3 sigma "
                   f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision "
-                  f"{summary['subdivision']:.1f}", highlight=False)
+                  f"{summary['subdivision']:.1f}",)
 
 
 @app.command()
 @_guarded
-def coupling(run_dir: Annotated[Path, typer.Argument(help="a two-axis render (channels xy)")]):
+def coupling(
+    run_dir: Annotated[Path, typer.Argument(help="a two-axis render (channels xy)")],
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="directory for coupling.json and .png (default: the run directory)")]
+    = None,
+):
     """Cross-axis coupling of a two-axis render, before and after a 2-D calibration."""
     from sunstrip.inspect_job import CENTRAL_DEG, coupling_check
 
-    worst, written = coupling_check(run_dir)
+    worst, written = coupling_check(run_dir, out)
     table = Table(title="cross-axis coupling (worst over the grid, arcsec)")
     for col in ("", "x", "y", f"x, within {CENTRAL_DEG} deg", f"y, within {CENTRAL_DEG} deg"):
         table.add_column(col)
@@ -408,20 +476,20 @@ def trade(
                 rate = clock["done"] / (time.perf_counter() - clock["t0"])
                 console.print(f"trade: {clock['todo']} points to compute, {rate:.3g} per "
                               f"second so far: about {clock['todo'] / rate:.0f} s in all",
-                              highlight=False)
+                             )
 
         try:
             run = run_trade(study, out, fidelities=choices[fidelity], workers=workers,
                             scheduler=scheduler, on_start=start, on_done=done)
         except ClusterError as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(str(exc)) from exc
     for h, reason in run.failed:
-        console.print(f"point {h[:12]} failed: {reason}", highlight=False, markup=False)
+        console.print(f"point {h[:12]} failed: {reason}")
     noted = [r for r in run.rows if r["note"]]
     console.print(f"wrote {out / 'results.csv'}, results.parquet, report.md: "
                   f"{len(run.rows)} rows, {len(run.computed)} computed, "
                   f"{len(run.cached)} cached, {len(run.failed)} failed, {len(noted)} with "
-                  f"undefined figures (see the report), {run.wall_s:.1f} s", highlight=False)
+                  f"undefined figures (see the report), {run.wall_s:.1f} s",)
     if run.failed:
         raise typer.Exit(1)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import shutil
 import threading
 import time
 import tomllib
@@ -82,7 +83,7 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
     progress : callable(frames_done), optional
     """
     if realizations < 1:
-        raise DatasetError(f"--realizations: {realizations} must be >= 1")
+        raise DatasetError(f"realizations: {realizations} must be >= 1")
     t0 = time.perf_counter()
     with Dataset.open(out, job="expose", write=True) as ds:
         m = ds.manifest
@@ -91,6 +92,8 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         convs = [conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
                  for c in range(len(channels))]
         dtype = dn_dtype(scene.detector.adc_bits)
+        _check_room(out, m.n_frames * realizations * m.n_pixels * len(channels)
+                    * (np.dtype(dtype).itemsize + 1), realizations)
         chunk = chunk_frames_for(realizations, m.n_pixels, np.dtype(dtype).itemsize,
                                  FRAME_BLOCK, chunk_blocks)
         n_chunks = -(-m.n_frames // chunk)
@@ -178,6 +181,15 @@ class _Chunks:
             self.pool.join()
 
 
+def _check_room(out: Path, size_bytes: int, realizations: int) -> None:
+    """Refuse, with one line, an exposure the disk cannot hold (before anything is made)."""
+    free = shutil.disk_usage(out).free
+    if size_bytes > free:
+        raise DatasetError(f"realizations: {realizations} realizations need "
+                           f"{size_bytes / 2**30:.3g} GiB (uncompressed); {out} has "
+                           f"{free / 2**30:.3g} GiB free")
+
+
 def _scene(scene: Scene, detector: dict | None, source: str) -> Scene:
     """The manifest's scene, with detector keys replaced when given."""
     if not detector:
@@ -258,10 +270,10 @@ def read_detector_table(path: Path) -> dict:
     """
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError(f"{path}: missing") from None
+    except FileNotFoundError as err:
+        raise SceneError(f"{path}: missing") from err
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise SceneError(f"{path}: unreadable ({' '.join(str(exc).split())})") from None
+        raise SceneError(f"{path}: unreadable ({' '.join(str(exc).split())})") from exc
     if not isinstance(data.get("detector"), dict):
         raise SceneError(f"{path}: no [detector] table")
     return data["detector"]

@@ -33,13 +33,24 @@ CENTRAL_DEG = 0.9
 """Half-width (deg) of the central field of the coupling check: the image stays whole."""
 
 
-def summary(run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
+def _figures_dir(run_dir: Path, out: Path | None) -> Path:
+    """Where the figures go: ``out`` (made if needed) or the run directory itself."""
+    if out is None:
+        return Path(run_dir)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    return Path(out)
+
+
+def summary(run_dir: Path, out: Path | None = None
+            ) -> tuple[str, list[tuple[str, str]], list[Path]]:
     """The scene's name, the summary rows of a run directory and the figures written
-    (``strips.png``; ``exposed.png`` too once exposed; ``strips_y.png`` and
-    ``exposed_y.png`` for a two-axis head's y channel). A two-axis grid is drawn as two
-    slices: each channel against its own angle, the other angle nearest to 0."""
+    into ``out`` (default: the run directory): ``strips.png``; ``exposed.png`` too once
+    exposed; ``strips_y.png`` and ``exposed_y.png`` for a two-axis head's y channel. A
+    two-axis grid is drawn as two slices: each channel against its own angle, the other
+    angle nearest to 0. Nothing else is written, so a read-only dataset can be inspected
+    into another directory."""
     with Dataset.open(run_dir, job="inspect") as ds:
-        return _summary(ds, run_dir)
+        return _summary(ds, _figures_dir(run_dir, out))
 
 
 def _summary(ds: Dataset, run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
@@ -141,9 +152,10 @@ class PtcCheck:
     note: str
 
 
-def photon_transfer_check(run_dir: Path) -> PtcCheck:
+def photon_transfer_check(run_dir: Path, out: Path | None = None) -> PtcCheck:
     """Photon transfer curve of the dataset's detector (its exposure's, once exposed):
-    gain and read noise recovered against configured; draws ``ptc.png``."""
+    gain and read noise recovered against configured; draws ``ptc.png`` into ``out``
+    (default: the run directory)."""
     with Dataset.open(run_dir, job="inspect") as ds:
         scene = ds.manifest.resolved_scene
         exposure = ds.exposure()
@@ -159,7 +171,7 @@ def photon_transfer_check(run_dir: Path) -> PtcCheck:
     conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
     dn, flags = flat_field_pairs(det, scene.ccd, scene.sun.wavelength_nm, conv)
     r = photon_transfer(dn, flags, det.bias_dn)
-    figure = run_dir / "ptc.png"
+    figure = _figures_dir(run_dir, out) / "ptc.png"
     save_figure(ptc_figure(r.mean_dn, r.var_dn2, r.used, gain_e_per_dn=r.gain_e_per_dn,
                            read_noise_e=r.read_noise_e,
                            configured_gain_e_per_dn=det.gain_e_per_dn,
@@ -174,9 +186,11 @@ def photon_transfer_check(run_dir: Path) -> PtcCheck:
     return PtcCheck(rows, figure, note)
 
 
-def coupling_check(run_dir: Path) -> tuple[dict[str, float], list[Path]]:
+def coupling_check(run_dir: Path, out: Path | None = None
+                   ) -> tuple[dict[str, float], list[Path]]:
     """Worst cross-axis figures (arcsec) of a two-axis render over the grid and within
-    :data:`CENTRAL_DEG`; writes ``coupling.json`` and ``coupling.png``."""
+    :data:`CENTRAL_DEG`; writes ``coupling.json`` and ``coupling.png`` into ``out``
+    (default: the run directory)."""
     with Dataset.open(run_dir, job="coupling") as ds:
         manifest = ds.manifest.to_dict()
         scene = manifest["scene"]
@@ -193,7 +207,8 @@ def coupling_check(run_dir: Path) -> tuple[dict[str, float], list[Path]]:
     names = ("shift_x", "shift_y", "error_1d_x", "error_1d_y", "error_2d_x", "error_2d_y")
     worst = {f"{n}_max_arcsec": result.worst(n) for n in names} | {
         f"{n}_max_within_{CENTRAL_DEG}deg_arcsec": result.worst(n, CENTRAL_DEG) for n in names}
-    atomic_write_json(run_dir / "coupling.json", worst)
+    where = _figures_dir(run_dir, out)
+    atomic_write_json(where / "coupling.json", worst)
     save_figure(coupling_figure(result, title=f"{scene['name']}: cross-axis coupling"),
-                run_dir / "coupling.png")
-    return worst, [run_dir / "coupling.json", run_dir / "coupling.png"]
+                where / "coupling.png")
+    return worst, [where / "coupling.json", where / "coupling.png"]

@@ -52,9 +52,9 @@ def channel_suffix(channel: str, scene: Scene) -> str:
     if channel == "x":
         return ""
     if channel != "y":
-        raise DatasetError(f"--channel: {channel!r} is not x or y")
+        raise DatasetError(f"channel: {channel!r} is not x or y")
     if scene.ccd.channels != "xy":
-        raise DatasetError("--channel: y needs a two-axis dataset (ccd.channels = \"xy\")")
+        raise DatasetError("channel: y needs a two-axis dataset (ccd.channels = \"xy\")")
     return "_y"
 
 
@@ -256,6 +256,16 @@ def run_reduce(out: Path, spec: EstimatorSpec, cal: StageCalibration | None, csv
         strips = open_strips(ds, channel)
         exp, pos, flag = reduce_strips(strips, cal, spec, field)
         _write_angles(table, strips, exp, pos, flag, channel, cal)
+    return _stats(strips, exp, flag, field)
+
+
+def score_calibration(test: Path, cal: StageCalibration, field: str = "whole",
+                      channel: str = "x") -> dict:
+    """A calibration's errors on an independent sweep ``test`` (out of sample), as
+    :func:`run_reduce`'s statistics, nothing written."""
+    with Dataset.open(test, job="reduce") as ds:
+        strips = open_strips(ds, channel)
+        exp, _, flag = reduce_strips(strips, cal, cal.reduction.spec, field)
     return _stats(strips, exp, flag, field)
 
 

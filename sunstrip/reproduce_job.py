@@ -118,10 +118,9 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                               "detector.dark_nonuniformity_sigma": 0.0})
     inv = cases.invariance(fixed.x[3], uniform)
     disc = disc_model(scene)
-    n_glass = scene.lens.index_at(scene.sun.wavelength_nm)
     asym = cases.asymmetry(cal.x, cal.stage_rad, fixed.x[3], scene,
                            central_radiance=disc.central_radiance,
-                           transmittance=(1 - ((n_glass - 1) / (n_glass + 1)) ** 2) ** 2,
+                           transmittance=scene.lens_transmittance,
                            spot_fractions=SUNSPOT_FRACTIONS)
     c0 = threshold_centroid(fixed.x[3:4], threshold_fraction=TH).position_px[0]
     sunspot_rendered = np.array([threshold_centroid(r[f"sunspot-{f:g}"].x[3:4],

@@ -156,7 +156,7 @@ def cluster_client(workers: int, scheduler: str | None) -> Iterator[Any]:
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
-            raise ClusterError(f"--scheduler: cannot reach {scheduler} ({exc})") from None
+            raise ClusterError(f"--scheduler: cannot reach {scheduler} ({exc})") from exc
         with client:
             yield client
         return

@@ -7,7 +7,7 @@ the renderer. Pure numpy.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import gamma
+from scipy.special import beta, betainc, gamma
 
 
 def chord_coefficients(n_terms: int) -> np.ndarray:
@@ -45,25 +45,43 @@ def projected_disc(u, radius, coeffs):
                                                                                     strict=True)))
 
 
+def chord_antiderivative(u: np.ndarray, radius: float, coeffs) -> np.ndarray:
+    """F(u) = integral from -R to u of :func:`validation.profile.projected_disc` (rad^2).
+
+    Notes
+    -----
+    With s = u / R and w = (1 + s) / 2, the integral of (1 - s^2)^a over [-1, s] is
+    2^(2a + 1) B(a + 1, a + 1) I_w(a + 1, a + 1), I the regularised incomplete beta.
+    """
+    w = (np.clip(np.asarray(u, dtype=np.float64) / radius, -1.0, 1.0) + 1.0) / 2.0
+    c = chord_coefficients(len(coeffs))
+    out = np.zeros_like(w)
+    for k, (a_k, c_k) in enumerate(zip(coeffs, c, strict=True)):
+        a = (k + 1) / 2
+        out += a_k * c_k * 2 ** (2 * a + 1) * beta(a + 1, a + 1) * betainc(a + 1, a + 1, w)
+    return radius * radius * out
+
+
 def ideal_lens_strip(*, n_pixels: int, pitch_mm: float, focal_length_mm: float,
                      aperture_mm: float, transmittance: float, central_radiance: float,
-                     semidiameter_rad: float, coeffs, image_centre_mm: float = 0.0,
-                     subsamples: int = 512) -> np.ndarray:
+                     semidiameter_rad: float, coeffs, image_centre_mm=0.0) -> np.ndarray:
     """Pixel-averaged irradiance (units of ``central_radiance`` x sr) behind an ideal lens.
+
+    ``image_centre_mm`` may be an array: one strip per centre, shape (..., n_pixels).
 
     Notes
     -----
     An ideal cylindrical lens of focal length f and clear width D maps the direction
     offset u (rad, along the measuring axis) to x = f u on the CCD. The power per unit
     band length through the aperture from the strip [u, u + du] is D L0 P(u) du, so the
-    irradiance is E(x) = T D L0 P(x / f) / f, averaged here over each pixel with a
-    midpoint rule of ``subsamples`` points. Pixel i spans [(i - n/2) p, (i + 1 - n/2) p].
+    irradiance is E(x) = T D L0 P(x / f) / f, and its average over pixel [x0, x1] is
+    T D L0 (F(u1) - F(u0)) / p with F the antiderivative of P
+    (:func:`chord_antiderivative`): exact. Pixel i spans [(i - n/2) p, (i + 1 - n/2) p].
     """
-    edges = (np.arange(n_pixels) - n_pixels / 2) * pitch_mm
-    sub = (np.arange(subsamples) + 0.5) / subsamples * pitch_mm
-    x = edges[:, None] + sub[None, :] - image_centre_mm
-    e = projected_disc(x / focal_length_mm, semidiameter_rad, coeffs)
-    return transmittance * aperture_mm * central_radiance / focal_length_mm * e.mean(axis=1)
+    edges = (np.arange(n_pixels + 1) - n_pixels / 2) * pitch_mm
+    centre = np.asarray(image_centre_mm, np.float64)[..., None]
+    big_f = chord_antiderivative((edges - centre) / focal_length_mm, semidiameter_rad, coeffs)
+    return transmittance * aperture_mm * central_radiance / pitch_mm * np.diff(big_f, axis=-1)
 
 
 def centroid_px(strips: np.ndarray) -> np.ndarray:

@@ -181,8 +181,7 @@ def build_summary(r: Results) -> dict:
     """The numbers of ``summary.json`` (arcsec unless named otherwise) and the table."""
     s = r.scene
     px = s.pixel_angle_arcsec
-    fov = math.degrees(2 * math.atan(s.ccd.n_pixels * s.ccd.pitch_um * 1e-3 / 2
-                                     / s.lens.focal_length_mm))
+    fov = 2 * s.half_field_deg
     flat, with_prnu = _profile(r, True), _profile(r, False)
     white = [p for p in r.random if p.model == "paper" and p.delta > 0.005]
     sigma_px = float(np.mean([p.sigma_px for p in white]))

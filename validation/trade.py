@@ -15,7 +15,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import beta, betainc
 
 from centroid.estimators import NO_SUN, SATURATED
 from centroid.registry import EstimatorSpec, estimate
@@ -25,7 +24,7 @@ from scenes import sun as sunlib
 from scenes.schema import Scene
 from validation import cases, experiment
 from validation.budget import eq4_sigma_px, profile_stats
-from validation.profile import chord_coefficients
+from validation.profile import ideal_lens_strip
 from validation.trade_schema import Settings
 
 #: strips(scene, angles_rad, spp, seed) -> (n, n_pixels) irradiance, W m^-2 nm^-1.
@@ -87,41 +86,12 @@ def point_note(figures: dict[str, float]) -> str:
     return "; ".join(notes)
 
 
-def half_field_deg(scene: Scene) -> float:
-    """Half the field of view (deg): atan(n p / 2 / f)."""
-    return math.degrees(math.atan(scene.ccd.n_pixels * scene.ccd.pitch_um * 1e-3 / 2
-                                  / scene.lens.focal_length_mm))
-
-
-def fresnel_transmittance(scene: Scene) -> float:
-    """Normal-incidence transmittance of the lens's two uncoated faces."""
-    n = scene.lens.index_at(scene.sun.wavelength_nm)
-    return (1 - ((n - 1) / (n + 1)) ** 2) ** 2
-
-
-def _chord_antiderivative(u: np.ndarray, radius: float, coeffs) -> np.ndarray:
-    """F(u) = integral from -R to u of :func:`validation.profile.projected_disc` (rad^2).
-
-    Notes
-    -----
-    With s = u / R and w = (1 + s) / 2, the integral of (1 - s^2)^a over [-1, s] is
-    2^(2a + 1) B(a + 1, a + 1) I_w(a + 1, a + 1), I the regularised incomplete beta.
-    """
-    w = (np.clip(np.asarray(u, dtype=np.float64) / radius, -1.0, 1.0) + 1.0) / 2.0
-    c = chord_coefficients(len(coeffs))
-    out = np.zeros_like(w)
-    for k, (a_k, c_k) in enumerate(zip(coeffs, c, strict=True)):
-        a = (k + 1) / 2
-        out += a_k * c_k * 2 ** (2 * a + 1) * beta(a + 1, a + 1) * betainc(a + 1, a + 1, w)
-    return radius * radius * out
-
-
 def analytic_strips(scene: Scene, angles_rad: np.ndarray, spp: int = 0,
                     seed: int = 0) -> np.ndarray:
     """Noise-free strips behind an ideal lens, image centred at x = f tan(angle).
 
-    The pixel averages of :func:`validation.profile.ideal_lens_strip`, integrated exactly
-    (``spp`` and ``seed`` are ignored: there is no Monte Carlo). Monochrome at
+    :func:`validation.profile.ideal_lens_strip` at every angle (``spp`` and ``seed`` are
+    ignored: there is no Monte Carlo). Monochrome at
     ``sun.wavelength_nm``; no aberrations, no defocus, no misalignment.
 
     Returns
@@ -130,16 +100,15 @@ def analytic_strips(scene: Scene, angles_rad: np.ndarray, spp: int = 0,
     """
     del spp, seed
     f = scene.lens.focal_length_mm
-    p = scene.ccd.pitch_um * 1e-3
-    n = scene.ccd.n_pixels
     radius = sunlib.semidiameter_rad(scene.sun.au)
     coeffs = scene.sun.limb_coefficients
     l0 = sunlib.central_radiance(scene.sun.spectral_irradiance_w_m2_nm, radius, coeffs)
-    edges = (np.arange(n + 1) - n / 2) * p
-    centre = f * np.tan(np.asarray(angles_rad, dtype=np.float64))
-    big_f = _chord_antiderivative((edges[None, :] - centre[:, None]) / f, radius, coeffs)
-    scale = fresnel_transmittance(scene) * scene.lens.aperture_mm * l0 / p
-    return (scale * np.diff(big_f, axis=1)).astype(np.float32)
+    return ideal_lens_strip(
+        n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3, focal_length_mm=f,
+        aperture_mm=scene.lens.aperture_mm, transmittance=scene.lens_transmittance,
+        central_radiance=l0, semidiameter_rad=radius, coeffs=coeffs,
+        image_centre_mm=f * np.tan(np.asarray(angles_rad, dtype=np.float64))
+    ).astype(np.float32)
 
 
 def s_curve_pp_px(s_irr: np.ndarray, s_angle_rad: np.ndarray, spec: EstimatorSpec) -> float:
@@ -180,7 +149,7 @@ class PointStrips:
 def point_strips(scene: Scene, settings: Settings, strips: StripFn) -> PointStrips:
     """Produce (render or compute) every strip a point needs, with fixed seeds."""
     st = settings
-    half = half_field_deg(scene)
+    half = scene.half_field_deg
     px_deg = scene.pixel_angle_arcsec / 3600
     span = st.field_fraction * half
     step = 2 * span / (st.sweep_count - 1)
@@ -227,7 +196,7 @@ def point_figures(scene: Scene, spec: EstimatorSpec, settings: Settings,
 
 def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
              ps: PointStrips) -> dict[str, float]:
-    half = half_field_deg(scene)
+    half = scene.half_field_deg
     px = scene.pixel_angle_arcsec
     thr = spec.threshold_fraction if spec.threshold_fraction is not None else 0.1
     physical = scene.detector.noise_model == "physical"

@@ -131,12 +131,12 @@ def read_study(path: Path) -> Study:
     """Read and validate the study file's structure (not yet its points)."""
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file") from None
+    except FileNotFoundError as err:
+        raise StudyError(f"{path}: no such study file") from err
     except (OSError, UnicodeDecodeError) as exc:
-        raise StudyError(f"{path}: cannot read ({exc})") from None
+        raise StudyError(f"{path}: cannot read ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from None
+        raise StudyError(f"{path}: not valid TOML ({exc})") from exc
     for table in ("vary", "fixed"):
         if isinstance(data.get(table), dict):
             data[table] = _flatten(data[table])
@@ -148,7 +148,7 @@ def read_study(path: Path) -> Study:
     try:
         return Study.model_validate(data)
     except ValidationError as exc:
-        raise StudyError(f"{path}: {_one_line(exc)}") from None
+        raise StudyError(f"{path}: {_one_line(exc)}") from exc
 
 
 def _check_key(path: Path, table: str, key: str, inputs: dict) -> None:
@@ -199,7 +199,7 @@ def _estimator(path: Path, values: dict[str, Any], where: str) -> EstimatorSpec:
     try:
         spec = EstimatorSpec(**values)
     except (TypeError, ValueError) as exc:
-        raise StudyError(f"{path}: {where}: estimator.{exc}") from None
+        raise StudyError(f"{path}: {where}: estimator.{exc}") from exc
     if spec.name in NEEDS_REFERENCE:
         raise StudyError(f"{path}: {where}: estimator.name: {spec.name!r} needs a noise-free "
                          "reference, not offered in trade studies")
@@ -219,7 +219,7 @@ def _make_point(path: Path, base: Scene, fixed: dict, params: dict, index: int, 
     try:
         scene = replace(base, scene_up, source=f"{path} ({where})") if scene_up else base
     except SceneError as exc:
-        raise StudyError(str(exc)) from None
+        raise StudyError(str(exc)) from exc
     spec = _estimator(path, est_up, where)
     return Point(index, {k: _json_value(v) for k, v in params.items()}, scene, spec, role)
 

@@ -221,10 +221,10 @@ class ExposureReader:
             with _quiet():
                 group = zarr.open_group(self.path, mode="r", use_consolidated=True)
                 attrs = dict(group.attrs)
-        except FileNotFoundError:
-            raise DatasetError(f"{self.path}: missing or not a Zarr store") from None
+        except FileNotFoundError as err:
+            raise DatasetError(f"{self.path}: missing or not a Zarr store") from err
         except Exception as exc:
-            raise DatasetError(f"{self.path}/zarr.json: unreadable ({one_line(exc)})") from None
+            raise DatasetError(f"{self.path}/zarr.json: unreadable ({one_line(exc)})") from exc
         self.record = parse_exposure(attrs, f"{self.path} (attributes)")
         r = self.record
         shape = (r.n_frames, r.realizations, r.n_pixels)
@@ -233,8 +233,8 @@ class ExposureReader:
             dtype = np.dtype("uint8" if name.startswith("flags") else r.dn_dtype)
             try:
                 array = group[name]
-            except KeyError:
-                raise DatasetError(f"{self.path}/{name}: missing") from None
+            except KeyError as err:
+                raise DatasetError(f"{self.path}/{name}: missing") from err
             if (not isinstance(array, zarr.Array) or array.shape != shape
                     or array.dtype != dtype or array.chunks != (r.chunk_frames, *shape[1:])):
                 raise DatasetError(f"{self.path}/{name}: not {dtype} {shape} in chunks of "
@@ -243,7 +243,7 @@ class ExposureReader:
             try:
                 found = sum(e.name.startswith("c.") for e in os.scandir(self.path / name))
             except OSError as exc:
-                raise DatasetError(f"{self.path}/{name}: {one_line(exc)}") from None
+                raise DatasetError(f"{self.path}/{name}: {one_line(exc)}") from exc
             if found != n_chunks:
                 raise DatasetError(f"{self.path}/{name}: {found} chunk files of {n_chunks} "
                                    "(damaged or cut short)")
@@ -255,7 +255,7 @@ class ExposureReader:
             return self.arrays[name][f0:f1]
         except Exception as exc:
             raise DatasetError(f"{self.path}/{name}: frames {f0}..{f1 - 1} unreadable, a "
-                               f"damaged chunk ({one_line(exc)})") from None
+                               f"damaged chunk ({one_line(exc)})") from exc
 
     def to_xarray(self):
         """The store as a lazy xarray.Dataset (Dask arrays, one chunk per store chunk)."""

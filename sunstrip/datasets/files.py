@@ -214,13 +214,13 @@ def read_json(path: Path) -> Any:
     """A JSON file's content, or DatasetError: missing, unreadable, not JSON."""
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing") from None
-    except IsADirectoryError:
-        raise DatasetError(f"{path}: is a directory, not a JSON file") from None
+    except FileNotFoundError as err:
+        raise DatasetError(f"{path}: missing") from err
+    except IsADirectoryError as err:
+        raise DatasetError(f"{path}: is a directory, not a JSON file") from err
     except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read ({one_line(exc)})") from None
+        raise DatasetError(f"{path}: cannot read ({one_line(exc)})") from exc
     try:
         return json.loads(text)
     except ValueError as exc:
-        raise DatasetError(f"{path}: not valid JSON ({one_line(exc)})") from None
+        raise DatasetError(f"{path}: not valid JSON ({one_line(exc)})") from exc

@@ -103,7 +103,7 @@ def _open(path: Path, **kwargs) -> OpenEXR.File:
         with contextlib.redirect_stdout(text):
             exr = OpenEXR.File(str(path), **kwargs)
     except Exception as exc:
-        raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
+        raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from exc
     if len(exr.parts) != 1:
         reason = one_line(text.getvalue()) or f"{len(exr.parts)} image parts, expected 1"
         raise DatasetError(f"{path}: truncated or corrupt ({reason})")
@@ -169,8 +169,8 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
 
 class FrameRows:
     """Row ranges of a checked frames.exr, read by the library's scanline reader
-    (``OpenEXR.InputFile``): one process's reader, about 1 ms per thousand frames, with
-    no more of the file in memory than the rows asked for.
+    (``OpenEXR.InputFile``): one process's reader, with no more of the file in memory
+    than the rows asked for.
 
     Build it with :func:`frame_rows` (in the process that reads; an OpenEXR file handle
     does not survive a fork).
@@ -182,7 +182,7 @@ class FrameRows:
             with contextlib.redirect_stdout(io.StringIO()):
                 self._file = OpenEXR.InputFile(str(path))
         except Exception as exc:
-            raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
+            raise DatasetError(f"{path}: truncated or corrupt ({one_line(exc)})") from exc
 
     def read(self, name: str, lo: int, hi: int) -> np.ndarray:
         """Frames ``lo .. hi - 1`` of channel ``name``: (hi - lo, n_pixels) float32."""
@@ -190,7 +190,7 @@ class FrameRows:
             data = self._file.channel(name, scanLine1=lo, scanLine2=hi - 1)
         except Exception as exc:
             raise DatasetError(f"{self.path}: rows {lo}..{hi - 1} of {name!r} unreadable "
-                               f"({one_line(exc)})") from None
+                               f"({one_line(exc)})") from exc
         if not 0 <= lo < hi <= self.n_frames or len(data) != (hi - lo) * self.n_pixels * 4:
             raise DatasetError(f"{self.path}: rows {lo}..{hi - 1} of {name!r}: "
                                f"{len(data)} bytes")
@@ -239,10 +239,10 @@ def check_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
     try:
         with open(path, "rb") as f:
             start = f.read(len(EXR_START))
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing") from None
+    except FileNotFoundError as err:
+        raise DatasetError(f"{path}: missing") from err
     except OSError as exc:
-        raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from None
+        raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from exc
     if start[:4] != EXR_START[:4]:
         raise DatasetError(f"{path}: not an OpenEXR file")
     if start != EXR_START:

@@ -80,7 +80,7 @@ def replay(directory: Path) -> bool:
         fsync_directory(directory)
     except OSError as exc:
         raise DatasetError(f"{directory}: cannot finish an interrupted commit "
-                           f"({one_line(exc)})") from None
+                           f"({one_line(exc)})") from exc
     empty_trash(directory)
     return True
 

@@ -53,12 +53,12 @@ class DirLock:
         self._fd: int | None = None
         try:
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except PermissionError:
+        except PermissionError as err:
             if exclusive:
-                raise DatasetError(f"{self.directory}: not writable") from None
+                raise DatasetError(f"{self.directory}: not writable") from err
             return
-        except FileNotFoundError:
-            raise DatasetError(f"{self.directory}: missing") from None
+        except FileNotFoundError as err:
+            raise DatasetError(f"{self.directory}: missing") from err
         try:
             self._acquire()
         except BaseException:
@@ -70,8 +70,8 @@ class DirLock:
         mode = fcntl.LOCK_EX if self.exclusive else fcntl.LOCK_SH
         try:
             fcntl.flock(self._fd, mode | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise DatasetError(f"{self.directory}: {self._refusal()}") from None
+        except BlockingIOError as err:
+            raise DatasetError(f"{self.directory}: {self._refusal()}") from err
         if self.exclusive:
             self._note(self.job)
 
@@ -122,9 +122,9 @@ class DirLock:
         self.exclusive = False
         try:
             fcntl.flock(self._fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
+        except BlockingIOError as err:
             self.release()
-            raise DatasetError(f"{self.directory}: {self._refusal()}") from None
+            raise DatasetError(f"{self.directory}: {self._refusal()}") from err
 
     def forget(self) -> None:
         """In a forked child: close the inherited descriptor without unlocking the parent."""

@@ -85,7 +85,7 @@ class Manifest(_Record):
         try:
             scene = scene_from_resolved(self.scene, source="scene")
         except SceneError as exc:
-            raise ValueError(str(exc)) from None
+            raise ValueError(str(exc)) from exc
         if config_hash(scene) != self.config_hash:
             raise ValueError("config_hash: does not match the manifest's scene")
         if self.n_frames != scene.sweep.n_frames or self.n_pixels != scene.ccd.n_pixels:
@@ -158,7 +158,7 @@ class Exposure(_Record):
         try:
             detector = Detector.model_validate(self.detector)
         except ValidationError as exc:
-            raise ValueError(f"detector.{_one_line(exc)}") from None
+            raise ValueError(f"detector.{_one_line(exc)}") from exc
         if detector_hash(detector) != self.detector_hash:
             raise ValueError("detector_hash: does not match the record's detector")
         if self.chunk_frames % self.frame_block:
@@ -201,7 +201,7 @@ def _validate(model: type[_Record], data: Any, path: Path | str) -> Any:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise DatasetError(f"{path}: {_one_line(exc)}") from None
+        raise DatasetError(f"{path}: {_one_line(exc)}") from exc
 
 
 def parse_manifest(data: Any, path: Path | str) -> tuple[Manifest, bool]:

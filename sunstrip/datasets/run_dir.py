@@ -157,8 +157,8 @@ class Dataset:
         path = Path(path)
         try:
             path.mkdir(parents=True, exist_ok=True)
-        except FileExistsError:
-            raise DatasetError(f"{path}: exists and is not a directory") from None
+        except FileExistsError as err:
+            raise DatasetError(f"{path}: exists and is not a directory") from err
         lock = DirLock(path, "render", exclusive=True)
         try:
             _tidy(path, lock)
@@ -168,7 +168,7 @@ class Dataset:
                     manifest, legacy = _load_manifest(path)
                 except DatasetError as exc:
                     if not force:
-                        raise DatasetError(f"{exc}; pass --force to replace it") from None
+                        raise DatasetError(f"{exc}; pass --force to replace it") from exc
             if manifest is not None and manifest.config_hash != config_hash and not force:
                 raise DatasetError(f"{path}: holds a dataset of another configuration (hash "
                                    f"{manifest.config_hash[:12]}); pass --force to replace it")

@@ -193,3 +193,22 @@ def test_damaged_exposure_is_one_line_for_its_readers(rendered, tmp_path, damage
         assert result.exit_code == 2, result.output
         text = result.output.strip()
         assert "exposed.zarr" in text and len(text.splitlines()) == 1 and "Traceback" not in text
+
+
+def test_inspect_a_read_only_dataset_into_another_directory(rendered, tmp_path):
+    import os
+    import stat
+
+    assert _expose(rendered, "--realizations", "2").exit_code == 0
+    before = {p.name: p.stat().st_mtime_ns for p in rendered.iterdir()}
+    mode = rendered.stat().st_mode
+    os.chmod(rendered, stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        figures = tmp_path / "figs"
+        result = runner.invoke(app, ["inspect", str(rendered), "--out", str(figures)])
+    finally:
+        os.chmod(rendered, mode)
+    # (as root the mode does not stop writes: what is checked is that none was made)
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in figures.iterdir()) == ["exposed.png", "strips.png"]
+    assert {p.name: p.stat().st_mtime_ns for p in rendered.iterdir()} == before

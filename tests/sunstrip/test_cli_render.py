@@ -139,3 +139,43 @@ def test_corrupt_frames_file_is_reported(tmp_path):
     (out / "frames.exr").write_bytes(data[: len(data) // 2])
     result = runner.invoke(app, ["inspect", str(out)])
     assert result.exit_code == 2 and "frames.exr" in result.output
+
+
+def test_version_debug_and_no_markup_in_echoed_values(tmp_path):
+    from sunstrip import __version__
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"sunstrip {__version__}"
+    bad = runner.invoke(app, ["render", "feng1987", "--out", str(tmp_path / "r"),
+                              "--angles-deg", "a:b:c"])
+    assert bad.exit_code == 2 and "'a:b:c'" in bad.output          # no emoji for :b:
+    assert len(bad.output.strip().splitlines()) == 1
+    deep = runner.invoke(app, ["--debug", "render", "feng1987", "--out", str(tmp_path / "r"),
+                               "--angles-deg", "a:b:c"])
+    assert deep.exit_code == 2 and "Traceback" in deep.output and "ValueError" in deep.output
+    for command, word in (("expose", "[detector]"), ("trade", "[vary]")):
+        text = runner.invoke(app, [command, "--help"]).output
+        assert word in text, (command, text)
+
+
+@pytest.mark.parametrize(("command", "target", "left"), [
+    (["expose", "{run}"], "sunstrip.expose_job.run_expose", "previous exposure"),
+    (["render", "feng1987", "--out", "{tmp}/r", "--spp", "4"], "sunstrip.render_job.run_render",
+     "resumes"),
+    (["trade", "{study}", "--out", "{tmp}/t"], "sunstrip.trade_job.run_trade", "cached"),
+])
+def test_an_interrupt_says_what_it_left(tmp_path, monkeypatch, command, target, left):
+    import importlib
+
+    module, name = target.rsplit(".", 1)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(importlib.import_module(module), name, interrupted)
+    study = tmp_path / "s.toml"
+    study.write_text('[vary]\n"ccd.pitch_um" = [27.0]\n')
+    args = [a.format(run=tmp_path, tmp=tmp_path, study=study) for a in command]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 130 and left in result.output
+    assert "finished batches" not in result.output or command[0] == "render"

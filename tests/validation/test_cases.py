@@ -24,8 +24,7 @@ def _strip(scene, centre_px, aperture_mm=None):
         aperture_mm=aperture_mm or scene.lens.aperture_mm, transmittance=0.918,
         central_radiance=d.central_radiance, semidiameter_rad=d.semidiameter_rad,
         coeffs=d.limb_coefficients,
-        image_centre_mm=(centre_px - (n - 1) / 2) * scene.ccd.pitch_um * 1e-3,
-        subsamples=64).astype(np.float32)
+        image_centre_mm=(centre_px - (n - 1) / 2) * scene.ccd.pitch_um * 1e-3).astype(np.float32)
 
 
 def test_random_error_matches_a6_and_respects_the_bound(scene):

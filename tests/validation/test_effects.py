@@ -27,7 +27,7 @@ def sweep():
             n_pixels=n, pitch_mm=pitch_mm, focal_length_mm=f_mm,
             aperture_mm=scene.lens.aperture_mm, transmittance=0.918,
             central_radiance=d.central_radiance, semidiameter_rad=d.semidiameter_rad * scale,
-            coeffs=d.limb_coefficients, image_centre_mm=f_mm * np.tan(a), subsamples=16)
+            coeffs=d.limb_coefficients, image_centre_mm=f_mm * np.tan(a))
             for a in angle]).astype(np.float32)
 
     return angle, strips

@@ -23,7 +23,7 @@ def _strips(scene, angle):
         n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3, focal_length_mm=f_mm,
         aperture_mm=scene.lens.aperture_mm, transmittance=0.918,
         central_radiance=d.central_radiance, semidiameter_rad=d.semidiameter_rad,
-        coeffs=d.limb_coefficients, image_centre_mm=f_mm * np.tan(a), subsamples=16)
+        coeffs=d.limb_coefficients, image_centre_mm=f_mm * np.tan(a))
         for a in angle]).astype(np.float32)
 
 

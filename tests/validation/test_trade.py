@@ -9,8 +9,8 @@ import pytest
 from centroid.registry import EstimatorSpec
 from scenes import sun as sunlib
 from scenes.load import load_scene, replace
-from validation.profile import centroid_px, ideal_lens_strip
-from validation.trade import FIGURES, analytic_strips, evaluate_point, fresnel_transmittance
+from validation.profile import centroid_px, projected_disc
+from validation.trade import FIGURES, analytic_strips, evaluate_point
 from validation.trade_report import pareto_front
 from validation.trade_schema import Settings, StudyError, plan_study, point_hash
 
@@ -30,14 +30,12 @@ def test_analytic_strips_are_the_exact_pixel_average_of_the_ideal_lens(angle_deg
     angle = math.radians(angle_deg)
     radius = sunlib.semidiameter_rad(scene.sun.au)
     coeffs = scene.sun.limb_coefficients
-    ref = ideal_lens_strip(
-        n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3,
-        focal_length_mm=scene.lens.focal_length_mm, aperture_mm=scene.lens.aperture_mm,
-        transmittance=fresnel_transmittance(scene),
-        central_radiance=sunlib.central_radiance(scene.sun.spectral_irradiance_w_m2_nm,
-                                                 radius, coeffs),
-        semidiameter_rad=radius, coeffs=coeffs, subsamples=4096,
-        image_centre_mm=scene.lens.focal_length_mm * math.tan(angle))
+    # the same pixel averages by a 4096-point midpoint rule of the projection itself
+    f, p, n = scene.lens.focal_length_mm, scene.ccd.pitch_um * 1e-3, scene.ccd.n_pixels
+    x = ((np.arange(n) - n / 2)[:, None] + (np.arange(4096) + 0.5)[None, :] / 4096) * p
+    l0 = sunlib.central_radiance(scene.sun.spectral_irradiance_w_m2_nm, radius, coeffs)
+    ref = scene.lens_transmittance * scene.lens.aperture_mm * l0 / f * projected_disc(
+        (x - f * math.tan(angle)) / f, radius, coeffs).mean(axis=1)
     strip = analytic_strips(scene, np.array([angle]))[0]
     assert np.abs(strip - ref).max() <= 1e-5 * ref.max()
 
@@ -47,7 +45,7 @@ def test_analytic_band_power_is_the_transmitted_sunlight():
     strip = analytic_strips(scene, np.zeros(1))[0]
     power = strip.sum() * scene.ccd.pitch_um * 1e-3
     incident = scene.sun.spectral_irradiance_w_m2_nm * scene.lens.aperture_mm
-    assert power / incident == pytest.approx(fresnel_transmittance(scene), rel=1e-4)
+    assert power / incident == pytest.approx(scene.lens_transmittance, rel=1e-4)
     assert centroid_px(strip[None])[0] == pytest.approx((scene.ccd.n_pixels - 1) / 2, abs=1e-6)
 
 
