@@ -3,8 +3,12 @@
 Each sample has its own N-BK7 index (Sellmeier), Neckel & Labs limb darkening and solar
 irradiance (:mod:`scenes.spectra`); the lens and the CCD stay where the scene puts them
 (the CCD focused at ``ccd.focus_wavelength_nm``, default the reference wavelength).
-Each sample gets ``spp / samples`` paths per pixel (at least one) and its own seed, so a
-band frame costs about what a monochrome one does.
+With the deterministic integrator each sample's image gets the scene's whole grid (its
+errors are systematic, so sharing the grid would not average them away): a band frame
+costs ``samples`` monochrome frames. What stays Monte Carlo (the stray light, or the
+image with ``render.integrator = "stochastic"``) gets ``spp / samples`` paths per pixel
+per sample (at least one) and its own seed, so it costs about what a monochrome frame
+does.
 """
 
 from __future__ import annotations

@@ -144,23 +144,44 @@ def sample_disc(model: DiscModel, c, e1, e2, sample):
     On the unit disc p = (2 u - 1, (2 v - 1) sqrt(1 - p_x^2)): p_x is uniform, p_y
     uniform along the chord at p_x, with area element 4 sqrt(1 - p_x^2) du dv. The band's
     position on the CCD then depends on ``u`` almost alone, so the low-discrepancy
-    stratification of ``u`` is what decides which pixel a path reaches. With
-    (xi, eta) = tan R * p and r^2 = xi^2 + eta^2, dOmega = dxi deta / (1 + r^2)^(3/2) and
-    mu^2 = (1 - |p|^2) / (1 + r^2) exactly (sin rho = r / sqrt(1 + r^2),
-    sin R = tan R / sqrt(1 + tan^2 R)).
+    stratification of ``u`` is what decides which pixel a path reaches. The radiance and
+    the solid angle are :func:`disc_point`'s.
     """
     import drjit as dr
 
     px = dr.fma(2.0, sample.x, -1.0)
     half_chord = dr.sqrt(dr.maximum(1.0 - px * px, 0.0))
     py = dr.fma(2.0, sample.y, -1.0) * half_chord
+    radiance, solid = disc_point(model, px, py)
+    return -disc_direction(model, c, e1, e2, px, py), radiance, solid * half_chord * 4.0
+
+
+def disc_direction(model: DiscModel, c, e1, e2, px, py):
+    """The unit direction t towards the disc point p (in disc radii): normalize(c + tan R p)."""
+    import drjit as dr
+
+    tr = model.tan_radius
+    return dr.normalize(c + e1 * (tr * px) + e2 * (tr * py))
+
+
+def disc_point(model: DiscModel, px, py):
+    """Radiance L(p) and dOmega / (dp_x dp_y) (sr) at the disc point p (in disc radii).
+
+    Dr.Jit arrays of any float type (Float64 for the deterministic grid's rules).
+
+    Notes
+    -----
+    With (xi, eta) = tan R p and r^2 = xi^2 + eta^2, dOmega = dxi deta / (1 + r^2)^(3/2)
+    and mu^2 = (1 - |p|^2) / (1 + r^2) exactly (sin rho = r / sqrt(1 + r^2), sin R =
+    tan R / sqrt(1 + tan^2 R)).
+    """
+    import drjit as dr
+
     p2 = px * px + py * py
     tr = model.tan_radius
     inv = dr.rsqrt(dr.fma(p2, tr * tr, 1.0))
-    t = dr.normalize(c + e1 * (tr * px) + e2 * (tr * py))
     mu2 = (1.0 - p2) * inv * inv
-    jac = inv * inv * inv * half_chord * (4.0 * tr * tr)
-    return -t, _spotted(model, px, py, limb_radiance(model, mu2)), jac
+    return _spotted(model, px, py, limb_radiance(model, mu2)), inv * inv * inv * (tr * tr)
 
 
 def tangent_coordinates(c, e1, e2, t):

@@ -3,7 +3,8 @@
 A frame's strip depends only on the scene, the seed and the frame's index in its sweep
 (its stage-angle index, for two-axis sweeps), never on the batch it is rendered in, so
 any subset of batches can be rendered, saved, and the rest rendered later (resume) with
-an identical result.
+an identical result. (The deterministic image depends on neither the seed nor the index;
+the Monte Carlo parts do.)
 """
 
 from __future__ import annotations

@@ -1,11 +1,15 @@
-"""The strip tracer: light paths from the solar disc through the lens onto the CCD.
+"""The strip tracer: light from the solar disc through the lens onto the CCD.
 
-A forward (light-tracing) estimator built for this instrument. Each path starts on the
-Sun's disc and on the lens's clear aperture, is refracted through the curved and the
-flat face of the Mitsuba lens mesh by the mesh's ``dielectric`` BSDF (transmission only,
-weighted by its Fresnel transmittance instead of choosing a lobe at random), and lands
-on the CCD plane, where its power is binned into the pixel it hits. Continuation rays
-start a hair along the ray itself, never along the surface normal.
+Two integrators share the lens, the CCD and the Sun. The image-forming light (the Sun
+through the curved and the flat face, and the CCD window if any) is integrated by
+default on a structured grid (:mod:`render.grid`): no render noise. The Monte Carlo
+light tracer built for this instrument integrates it with ``render.integrator =
+"stochastic"`` (a cross-check) and always integrates the stray light. Each of its paths
+starts on the Sun's disc and on the lens's clear aperture, is refracted through the
+curved and the flat face of the Mitsuba lens mesh by the mesh's ``dielectric`` BSDF
+(transmission only, weighted by its Fresnel transmittance instead of choosing a lobe at
+random), and lands on the CCD plane, where its power is binned into the pixel it hits.
+Continuation rays start a hair along the ray itself, never along the surface normal.
 
 Units: lengths in mm; the strips are the pixel-averaged spectral irradiance on the CCD
 in W m^-2 nm^-1 (the Sun's spectral irradiance at the aperture times what the optics do
@@ -27,6 +31,7 @@ from render.lens import (
     lens_geometry,
     lens_mesh,
 )
+from render.stray import earth_constants, earth_paths, face_programs, stray_needs_rng
 from render.sun import DiscModel, disc_model, sample_disc, sun_frames
 from render.variant import mitsuba
 from scenes.schema import Scene
@@ -35,53 +40,6 @@ from scenes.schema import Scene
 RAY_STEP_MM = 1e-4
 #: Pixel-bin index of a path that does not reach the CCD (a sweep-independent literal).
 LOST = 2**32 - 1
-#: Face events of the image-forming path and of the lens's two-bounce ghost; with a CCD
-#: window, the plate's faces, and the two ghosts the CCD's reflection makes with it.
-DIRECT = (("front", "T"), ("back", "T"))
-GHOST = (("front", "T"), ("back", "R"), ("front", "R"), ("back", "T"))
-THROUGH_WINDOW = (("wtop", "T"), ("wbot", "T"))
-HOUSING = (("ccd", "R"), ("housing", "D"))
-WINDOW_GHOSTS = ((("ccd", "R"), ("wbot", "R")),
-                 (("ccd", "R"), ("wbot", "T"), ("wtop", "R"), ("wbot", "T")))
-
-
-def _earth(scene: Scene, setup: TracerSetup) -> dict:
-    """Per-sweep constants of the Earth's disc and of its sampling window."""
-    st, g = scene.stray, setup.geom
-    gamma = np.deg2rad(st.earth_angle_deg)
-    half_array = 0.5 * setup.n_pixels * setup.pitch_mm
-    return {
-        "centre": (float(-np.sin(gamma)), 0.0, float(np.cos(gamma))),
-        "cos_radius": float(np.cos(np.deg2rad(st.earth_radius_deg))),
-        "radiance": float(st.earth_albedo * scene.sun.spectral_irradiance_w_m2_nm / np.pi),
-        "x_window": float((half_array + 0.5 * g.aperture_mm + 1.0) / g.flat_z_mm),
-        "y_window": float(0.5 * g.length_mm / g.vertex_z_mm),
-        "band_mm": float(scene.ccd.pixel_height_um * 1e-3 + 0.6),
-        "pixel_h_mm": float(scene.ccd.pixel_height_um * 1e-3),
-    }
-
-
-def stray_needs_rng(programs) -> bool:
-    """Whether a program has a diffuse event (it draws independent numbers)."""
-    return any(lobe == "D" for program in programs for _, lobe in program)
-
-
-def _programs(stray) -> list[tuple]:
-    """The face programs a scene's stray-light settings ask for; the image's first."""
-    window = THROUGH_WINDOW if stray.ccd_window else ()
-    programs = [DIRECT + window]
-    if stray.lens_ghosts:
-        programs.append(GHOST + window)
-    if stray.window_ghosts:
-        programs += [DIRECT + window + ghost for ghost in WINDOW_GHOSTS]
-    if stray.ccd_lens_ghost:
-        up = tuple(reversed(window))       # the same plate, crossed upwards
-        programs.append(DIRECT + window + (("ccd", "R"),) + up + (("back", "R"),) + window)
-    if stray.housing:
-        programs.append(DIRECT + window + HOUSING)
-        if stray.ccd_scatter > 0:
-            programs.append(DIRECT + window + (("ccd", "D"), ("housing", "D")))
-    return programs
 
 
 @dataclass(frozen=True)
@@ -134,15 +92,20 @@ class StripTracer:
     scene : Scene
         The resolved scene.
     spp : int, optional
-        Light paths per frame divided by the number of pixels (default ``scene.render``).
+        Monte Carlo light paths per frame divided by the number of pixels (default
+        ``scene.render``): the stray light's, and the image's with the stochastic
+        integrator.
     seed : int, optional
         Seed of the sweep's point set and of every frame's shift (default ``scene.render``).
     segments : int, optional
         Override the mesh's facet count (for convergence studies).
+    integrator : {"deterministic", "stochastic"}, optional
+        How the image is integrated (default ``scene.render.integrator``): on the
+        structured grid of :class:`render.grid.GridImage`, or by the Monte Carlo paths.
     """
 
     def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None,
-                 segments: int | None = None):
+                 segments: int | None = None, integrator: str | None = None):
         mi = mitsuba()
         spp = spp or scene.render.spp
         self.setup = TracerSetup(
@@ -162,7 +125,7 @@ class StripTracer:
             length_mm=scene.lens.length_mm, gap_mm=stray.window_gap_mm,
             thickness_mm=stray.window_thickness_mm) if stray.ccd_window else None
         self.n_lens_prims = len(lens_arrays(self.setup.geom)[2])
-        self.programs = _programs(stray)
+        self.programs = face_programs(stray)
         self.mesh = lens_mesh(self.setup.geom, self.bsdf, self.window)
         shapes = {"type": "scene", "lens": self.mesh}
         self.housing = None
@@ -173,9 +136,21 @@ class StripTracer:
                                         self.setup.geom.flat_z_mm, self.housing_bsdf)
             shapes["housing"] = self.housing
         self.mi_scene = mi.load_dict(shapes)
-        self.earth = _earth(scene, self.setup) if stray.earth_albedo > 0 else None
-        self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
-                                              self.setup.seed).ravel())
+        self.earth = earth_constants(scene, self.setup) if stray.earth_albedo > 0 else None
+        self.integrator = integrator or scene.render.integrator
+        self.grid = None
+        if self.integrator == "deterministic":
+            from render.grid import GridImage
+
+            self.grid = GridImage(self, scene.render)
+        elif self.integrator != "stochastic":
+            raise ValueError(f"integrator {self.integrator!r}: deterministic or stochastic")
+        # what stays Monte Carlo: the stray light, and the image too without the grid
+        self.mc_programs = self.programs[1:] if self.grid else self.programs
+        self._points = None
+        if self.mc_programs or self.earth is not None:
+            self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
+                                                  self.setup.seed).ravel())
 
     def render(self, stage_angle_rad: np.ndarray, frame_index: np.ndarray,
                cross_angle_rad=0.0, channel: str = "x") -> np.ndarray:
@@ -189,13 +164,18 @@ class StripTracer:
         s = self.setup
         n = len(stage_angle_rad)
         frames = sun_frames(stage_angle_rad, cross_angle_rad, channel)
-        gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed))
-        # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin
-        gidx = np.minimum(gidx, n * s.n_pixels)
-        sums = np.bincount(gidx, weights=weight, minlength=n * s.n_pixels + 1)
+        sums = np.zeros(n * s.n_pixels + 1)
+        if self.grid is not None:
+            sums += self.grid.power(frames)
+        if self._points is not None:
+            gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed))
+            # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin
+            gidx = np.minimum(gidx, n * s.n_pixels)
+            sums += np.bincount(gidx, weights=weight, minlength=n * s.n_pixels + 1)
         return (sums[: n * s.n_pixels] / s.pitch_mm).reshape(n, s.n_pixels).astype(np.float32)
 
     def _trace(self, frames: np.ndarray, shifts: np.ndarray):
+        """Monte Carlo paths of :attr:`mc_programs` (and the Earth's): bins and weights."""
         mi = mitsuba()
         import drjit as dr
 
@@ -214,12 +194,7 @@ class StripTracer:
 
         # from the Sun through the aperture stop (a slit of the lens's width at its rim)
         k, radiance, jac = sample_disc(s.disc, c, e1, e2, mi.Point2f(u[0], u[2]))
-        a = (u[1] - 0.5) * g.aperture_mm
-        back = (g.vertex_z_mm + 1.0 - g.rim_z_mm) / -k.z
-        rot, shift = g.placement()          # the stop moves with the lens
-        stop = mi.Point3f(*(float(shift[i] + rot[i, 2] * g.rim_z_mm) for i in range(3))) \
-            + mi.Vector3f(*(float(rot[i, 0]) for i in range(3))) * a
-        ray = mi.Ray3f(stop - k * back, k)
+        ray = self.stop_ray(k, (u[1] - 0.5) * g.aperture_mm)
         # power per unit length along y: L dOmega cos, times the aperture width
         weight = radiance * jac * -k.z * (g.aperture_mm / per)
 
@@ -228,85 +203,65 @@ class StripTracer:
         # frame's shift and the path's index alone (batch-independent, deterministic)
         # (PCG32's constructor adds the lane's index in the launch; seed() does not)
         rng = None
-        if stray_needs_rng(self.programs):
+        if stray_needs_rng(self.mc_programs):
             rng = mi.PCG32()
             rng.seed(mi.UInt64(dr.gather(mi.UInt32, shift_buf, f * 3)) << 32 | mi.UInt64(j),
                      mi.UInt64(0xDA3E39CB94B95BDB))
-        for program in self.programs:
-            out, transmittance, active = self._through_lens(ray, program, rng)
-            gidx = self._bin(out, f, active & (transmittance > 0))
+        for program in self.mc_programs:
+            out, transmittance, active = self.through_lens(ray, program, rng)
+            gidx = self.pixel_bin(out, f, active & (transmittance > 0))
             outs.append((gidx, weight * transmittance))
         if self.earth is not None:
-            outs.append(self._earth_paths(f, j, u, shift_buf))
+            outs.append(earth_paths(self, f, j, u, shift_buf))
         dr.eval(*[x for pair in outs for x in pair])
         gidx = np.concatenate([g_.numpy() for g_, _ in outs])
         w = np.concatenate([w_.numpy() for _, w_ in outs])
         return gidx, np.where(gidx != LOST, w, 0.0)
 
-    def _earth_paths(self, f, j, u, shift_buf):
-        """Light from the Earth's disc: bins and weights (per unit band length, like the Sun's).
+    def stop_ray(self, k, a, y=None):
+        """The ray along k through the aperture stop at a (mm along the lens's x), and at
+        height y (mm, along the cylinder) if given; it starts 1 mm above the lens's vertex.
 
-        Notes
-        -----
-        The Earth is far off the cylinder's axis, so the Sun's shortcut (paths start at
-        y = 0, the band being uniform along y) does not hold: paths start over the lens's
-        length and count only where they land on the pixel row (height h). Directions
-        t = (xi, eta, 1)/|.| are drawn uniformly in the window that can reach the array
-        (|xi| <= X, |eta| <= Y, X from the array's half length over f, Y from the lens's
-        half length over its height); the start's y is drawn in a band of height H = h +
-        2 margin around the straight line that ends on the row, so dA = D H per path, and
-        each path's power is divided by h to read per unit band length.
+        The stop is a slit of the lens's width at the height of its rim, so every ray
+        through it meets the curved face; it moves with the lens.
         """
         mi = mitsuba()
-        import drjit as dr
-
-        s, g, e = self.setup, self.setup.geom, self.earth
-        per = s.paths_per_frame
-        rng = mi.PCG32()
-        rng.seed(mi.UInt64(dr.gather(mi.UInt32, shift_buf, f * 3 + 1)) << 32 | mi.UInt64(j),
-                 mi.UInt64(0x853C49E6748FEA9B))
-        xi = (2.0 * u[0] - 1.0) * e["x_window"]
-        eta = (2.0 * u[2] - 1.0) * e["y_window"]
-        t = dr.normalize(mi.Vector3f(xi, eta, 1.0))
-        centre = mi.Vector3f(*e["centre"])
-        radiance = dr.select(dr.dot(t, centre) > e["cos_radius"], e["radiance"], 0.0)
-        q = 1.0 + xi * xi + eta * eta           # dOmega = dxi deta / q^(3/2)
-        jac = dr.rcp(q * dr.sqrt(q)) * (4.0 * e["x_window"] * e["y_window"])
-        k = -t
-        a = (u[1] - 0.5) * g.aperture_mm
-        y_stop = eta * g.rim_z_mm + (rng.next_float32() - 0.5) * e["band_mm"]
+        g = self.setup.geom
         back = (g.vertex_z_mm + 1.0 - g.rim_z_mm) / -k.z
         rot, shift = g.placement()
         stop = mi.Point3f(*(float(shift[i] + rot[i, 2] * g.rim_z_mm) for i in range(3))) \
-            + mi.Vector3f(*(float(rot[i, 0]) for i in range(3))) * a \
-            + mi.Vector3f(0.0, 1.0, 0.0) * y_stop
-        ray = mi.Ray3f(stop - k * back, k)
-        weight = radiance * jac * -k.z * (g.aperture_mm * e["band_mm"] / per / e["pixel_h_mm"])
-        out, transmittance, active = self._through_lens(ray, self.programs[0])
-        t_ccd = -out.o.z / out.d.z
-        y_land = out.o.y + t_ccd * out.d.y
-        active &= dr.abs(y_land) <= 0.5 * e["pixel_h_mm"]
-        return self._bin(out, f, active & (transmittance > 0)), weight * transmittance
+            + mi.Vector3f(*(float(rot[i, 0]) for i in range(3))) * a
+        if y is not None:
+            stop = stop + mi.Vector3f(0.0, 1.0, 0.0) * y
+        return mi.Ray3f(stop - k * back, k)
 
-    def _bin(self, ray, f, active):
+    def ccd_x(self, ray):
+        """Where a ray meets the CCD: the row's coordinate (mm, 0 at its centre), and
+        whether it travels towards the CCD at all.
+
+        The CCD is the plane through the origin turned by the tilt about y; the row's
+        coordinate along it is divided by cos(rotation about z) (the band is uniform along
+        y, so a row turned by phi samples it at x cos phi).
+        """
+        s = self.setup
+        ct, st = float(np.cos(s.ccd_tilt_rad)), float(np.sin(s.ccd_tilt_rad))
+        t = -(ray.o.z * ct - ray.o.x * st) / (ray.d.z * ct - ray.d.x * st)
+        x = ((ray.o.x + t * ray.d.x) * ct + (ray.o.z + t * ray.d.z) * st) \
+            / float(np.cos(s.ccd_rotation_rad))
+        return x, ray.d.z < 0
+
+    def pixel_bin(self, ray, f, active):
         """The pixel bin (frame * n_pixels + pixel) where a ray meets the CCD, or LOST."""
         mi = mitsuba()
         import drjit as dr
 
         s = self.setup
-        # onto the CCD: the plane through the origin turned by the tilt about y; the row's
-        # coordinate along it, divided by cos(rotation about z) (the band is uniform along
-        # y, so a row turned by phi samples it at x cos phi)
-        ct, st = float(np.cos(s.ccd_tilt_rad)), float(np.sin(s.ccd_tilt_rad))
-        t = -(ray.o.z * ct - ray.o.x * st) / (ray.d.z * ct - ray.d.x * st)
-        x = ((ray.o.x + t * ray.d.x) * ct + (ray.o.z + t * ray.d.z) * st) \
-            / float(np.cos(s.ccd_rotation_rad))
+        x, forward = self.ccd_x(ray)
         pix = mi.Int32(dr.floor(x / s.pitch_mm + 0.5 * s.n_pixels))
-        active &= (pix >= 0) & (pix < s.n_pixels) & (ray.d.z < 0)
+        active &= (pix >= 0) & (pix < s.n_pixels) & forward
         return dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
 
-
-    def _through_lens(self, ray, program=None, rng=None):
+    def through_lens(self, ray, program=None, rng=None):
         """Follow a ray through the lens's faces, one event per step of ``program``.
 
         Each step names the face the ray must hit ("front" or "back") and the lobe of
@@ -375,7 +330,7 @@ class StripTracer:
         g = self.setup.geom
         h = ((np.arange(n_rays) + 0.5) / n_rays - 0.5) * g.aperture_mm
         origin = mi.Point3f(mi.Float(h.astype(np.float32)), 0.0, g.vertex_z_mm + 1.0)
-        ray, w, active = self._through_lens(mi.Ray3f(origin, mi.Vector3f(0.0, 0.0, -1.0)))
+        ray, w, active = self.through_lens(mi.Ray3f(origin, mi.Vector3f(0.0, 0.0, -1.0)))
         ok = active.numpy()
         x = ray.o.x.numpy()[ok].astype(np.float64)
         slope = (ray.d.x.numpy() / ray.d.z.numpy())[ok].astype(np.float64)

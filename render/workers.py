@@ -30,10 +30,12 @@ def init_worker(threads: int = 1, variant: str | None = None) -> dict[str, str]:
 
 
 def render_strips(scene: Scene, angles_rad: np.ndarray, spp: int, seed: int) -> np.ndarray:
-    """Noise-free strips (n, n_pixels) float32 of ``scene`` at ``angles_rad`` (W m^-2 nm^-1).
+    """Detector-noise-free strips (n, n_pixels) float32 of ``scene`` at ``angles_rad``
+    (W m^-2 nm^-1).
 
     The Mitsuba path (:func:`render.sweep.render_sweep`, band or monochrome) with the
-    given samples per pixel and seed.
+    given Monte Carlo samples per pixel and seed (the scene's integrator decides what they
+    drive: the stray light, and the image too if it is ``"stochastic"``).
     """
     from render.sweep import render_sweep
     from scenes.load import replace

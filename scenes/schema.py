@@ -245,11 +245,31 @@ class Sweep(_Frozen):
 
 
 class Render(_Frozen):
-    """Monte Carlo settings: samples per pixel, seed, frames per kernel launch."""
+    """How frames are integrated: the image's integrator and grid, the Monte Carlo budget.
 
-    spp: int = Field(ge=1, le=1_000_000, description="light paths per frame / n_pixels")
+    ``integrator = "deterministic"`` (the default) integrates the image-forming light
+    (the Sun through both lens faces, and the CCD window if any) on a structured grid
+    (:mod:`render.grid`): ``aperture_nodes`` Gauss-Legendre nodes across the aperture,
+    ``chord_nodes`` Gauss nodes along each chord of the disc (a rule made for the
+    limb-darkened radiance) and ``disc_steps`` steps across the disc along the measuring
+    axis, ``aperture_nodes x chord_nodes x (disc_steps + 1)`` rays per frame; its frames
+    carry no render noise. ``spp`` (light paths per frame / n_pixels) is the budget of
+    whatever stays Monte Carlo: the stray-light programs always, and the image too with
+    ``integrator = "stochastic"`` (the Sobol' light tracer, kept as a cross-check).
+    ``seed`` seeds the Monte Carlo paths; the deterministic image does not use it.
+    """
+
+    integrator: Literal["deterministic", "stochastic"] = "deterministic"
+    spp: int = Field(ge=1, le=1_000_000, description="Monte Carlo light paths per frame / "
+                     "n_pixels (stray light; the image with the stochastic integrator)")
     seed: int = Field(0, ge=0, lt=2**63)
     batch_frames: int = Field(64, ge=1, le=100_000)
+    aperture_nodes: int = Field(16, ge=1, le=256, description="Gauss-Legendre nodes across "
+                                "the aperture (deterministic integrator)")
+    chord_nodes: int = Field(2, ge=1, le=16, description="Gauss nodes along each chord of "
+                             "the disc (deterministic integrator)")
+    disc_steps: int = Field(256, ge=8, le=65_536, description="steps across the disc along "
+                            "the measuring axis (deterministic integrator)")
 
 
 class Detector(_Frozen):

@@ -13,7 +13,7 @@ ANGLES = np.deg2rad([-0.8, 0.0, 0.6])
 
 @pytest.fixture(scope="module")
 def preset():
-    return replace(load_scene(), {"render.spp": 256})
+    return load_scene()
 
 
 def _centroids(scene):
@@ -61,7 +61,7 @@ def test_ccd_tilt_follows_the_plane_geometry(preset, nominal):
 
 def test_sensitivity_study_reports_every_misalignment(preset):
     angles = np.deg2rad([-0.5, 0.0, 0.5])
-    strips = {label: StripTracer(replace(preset, updates), spp=64).render(angles, np.arange(3))
+    strips = {label: StripTracer(replace(preset, updates)).render(angles, np.arange(3))
               for label, updates in perturbed()}
     out = sensitivities(preset, strips, angles_deg=(-0.5, 0.0, 0.5))
     by_key = {s.key: s for s in out}

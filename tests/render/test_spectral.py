@@ -40,9 +40,9 @@ def test_band_weights_follow_the_sun_and_the_ccd():
 
 def test_band_render_keeps_the_centroid_and_adds_the_bands_power(preset):
     angles = np.deg2rad([-0.6, 0.1, 0.7])
-    mono = StripTracer(preset, spp=512).render(angles, np.arange(3))
+    mono = StripTracer(preset).render(angles, np.arange(3))
     band_scene = replace(preset, {"spectrum.kind": "band", "spectrum.samples": 6})
-    tracer = BandTracer(band_scene, spp=3072)
+    tracer = BandTracer(band_scene)
     band = tracer.render(angles, np.arange(3))
     assert centroid_px(band) == pytest.approx(centroid_px(mono), abs=0.02)
     _, scale, weight = band_samples(450, 1000, 6, 700.875, 400.0)

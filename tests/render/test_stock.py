@@ -1,7 +1,8 @@
 """The stock ``path`` integrator and :class:`render.tracer.StripTracer` render the same strip.
 
 Both see the preset's Sun at a stage angle of 0.3 deg. The stock baseline's noise is
-estimated from independent seeds; the tracer's from a few seeds of its own.
+estimated from independent seeds; the tracer's image is the deterministic grid's (no
+render noise).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from scenes.load import load_scene
 
 ANGLE_RAD = np.deg2rad(0.3)
 STOCK_SEEDS, STOCK_SPP = 16, 2048
-OURS_SEEDS = 8
 
 
 def _power_and_centroid(strips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -27,26 +27,22 @@ def _power_and_centroid(strips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def test_stock_path_agrees_with_strip_tracer():
     scene = load_scene()
     stock = stock_path_strips(scene, np.full(STOCK_SEEDS, ANGLE_RAD), spp=STOCK_SPP, seed=0)
-    ours = np.concatenate([StripTracer(scene, seed=s).render(np.array([ANGLE_RAD]),
-                                                             np.arange(1))
-                           for s in range(OURS_SEEDS)])
+    ours = StripTracer(scene).render(np.array([ANGLE_RAD]), np.arange(1))
     p_stock, c_stock = _power_and_centroid(stock)
     p_ours, c_ours = _power_and_centroid(ours)
 
     assert np.all(np.isfinite(stock)) and np.all(stock >= 0)
-    assert abs(p_stock.mean() / p_ours.mean() - 1.0) < 0.02
+    assert abs(p_stock.mean() / p_ours[0] - 1.0) < 0.02
 
     se_stock = c_stock.std(ddof=1) / np.sqrt(STOCK_SEEDS)
-    se_ours = c_ours.std(ddof=1) / np.sqrt(OURS_SEEDS)
     assert 0 < se_stock < 0.02, "the stock estimate is too noisy for the test to mean much"
-    diff = c_stock.mean() - c_ours.mean()
-    assert abs(diff) < 4.0 * np.hypot(se_stock, se_ours), (
+    diff = c_stock.mean() - c_ours[0]
+    assert abs(diff) < 4.0 * se_stock, (
         f"centroids differ by {diff:.4f} px (stock {c_stock.mean():.4f} +- {se_stock:.4f}, "
-        f"ours {c_ours.mean():.4f} +- {se_ours:.4f})")
+        f"ours {c_ours[0]:.4f})")
 
-    # the profiles agree pixel by pixel within both estimates' noise
+    # the profiles agree pixel by pixel within the stock estimate's noise
     mean, se = stock.mean(axis=0), stock.std(axis=0, ddof=1) / np.sqrt(STOCK_SEEDS)
-    se = np.hypot(se, ours.std(axis=0, ddof=1) / np.sqrt(OURS_SEEDS))
     lit = mean > 0.05 * mean.max()
-    chi2 = np.mean(((mean[lit] - ours.mean(axis=0)[lit]) / se[lit]) ** 2)
+    chi2 = np.mean(((mean[lit] - ours[0][lit]) / se[lit]) ** 2)
     assert lit.sum() > 20 and chi2 < 2.5, f"profile chi^2 per pixel {chi2:.2f} over {lit.sum()}"

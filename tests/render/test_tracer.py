@@ -1,4 +1,8 @@
-"""The strip tracer against closed forms: projection, Fresnel, linearity, noise, faceting."""
+"""The strip tracer against closed forms: projection, Fresnel, linearity, noise, faceting.
+
+Tests without an ``integrator`` run the default, deterministic image
+(:mod:`render.grid`); the Monte Carlo tracer's own tests name ``"stochastic"``.
+"""
 
 import drjit as dr
 import numpy as np
@@ -33,24 +37,30 @@ def _closed_form(scene):
 
 def test_near_ideal_lens_matches_closed_form_projection(preset):
     scene = replace(preset, {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0})
-    strip = StripTracer(scene, spp=512).render(np.zeros(1), np.arange(1))[0]
+    strip = StripTracer(scene, spp=512, integrator="stochastic").render(np.zeros(1),
+                                                                        np.arange(1))[0]
     ref = _closed_form(scene)
     assert np.abs(strip - ref).max() <= 0.01 * ref.max()
     assert (ref > 0).sum() >= 33  # the band covers the "thirty-odd" pixels
 
 
 @pytest.mark.parametrize("law", ["uniform", "linear"])
-def test_other_limb_laws_match_closed_form(preset, law):
+@pytest.mark.parametrize("integrator", ["deterministic", "stochastic"])
+def test_other_limb_laws_match_closed_form(preset, law, integrator):
     scene = replace(preset, {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0,
                              "sun.limb_darkening": law})
-    strip = StripTracer(scene, spp=256).render(np.zeros(1), np.arange(1))[0]
+    strip = StripTracer(scene, spp=256, integrator=integrator).render(np.zeros(1),
+                                                                      np.arange(1))[0]
     ref = _closed_form(scene)
-    assert np.abs(strip - ref).max() <= 0.01 * ref.max()
+    bound = 1e-3 if integrator == "deterministic" else 0.01
+    assert np.abs(strip - ref).max() <= bound * ref.max()
 
 
-def test_normal_incidence_transmission_is_fresnel(preset):
+@pytest.mark.parametrize("integrator", ["deterministic", "stochastic"])
+def test_normal_incidence_transmission_is_fresnel(preset, integrator):
     scene = replace(preset, {"lens.aperture_mm": 0.5, "lens.center_thickness_mm": 2.0})
-    strip = StripTracer(scene, spp=256).render(np.zeros(1), np.arange(1))[0]
+    strip = StripTracer(scene, spp=256, integrator=integrator).render(np.zeros(1),
+                                                                      np.arange(1))[0]
     power = strip.sum() * scene.ccd.pitch_um * 1e-3          # per unit band length
     incident = scene.sun.spectral_irradiance_w_m2_nm * scene.lens.aperture_mm
     assert power / incident == pytest.approx(_normal_transmittance(scene), rel=1e-3)
@@ -58,7 +68,7 @@ def test_normal_incidence_transmission_is_fresnel(preset):
 
 def test_positive_stage_angle_moves_band_to_higher_pixels(preset):
     angles = np.deg2rad([-0.5, 0.0, 0.5])
-    c = centroid_px(StripTracer(preset, spp=32).render(angles, np.arange(3)))
+    c = centroid_px(StripTracer(preset).render(angles, np.arange(3)))
     centre = (preset.ccd.n_pixels - 1) / 2
     assert c[0] < centre - 20 and abs(c[1] - centre) < 0.05 and c[2] > centre + 20
 
@@ -66,7 +76,7 @@ def test_positive_stage_angle_moves_band_to_higher_pixels(preset):
 def test_centroid_follows_f_tan_angle_over_the_field(preset):
     # a 200-pixel CCD keeps the whole band on the array out to +-1.2 deg, so the fit
     # measures the lens (distortion, aberration) and not the array's truncation
-    scene = replace(preset, {"ccd.n_pixels": 200, "render.spp": 64})
+    scene = replace(preset, {"ccd.n_pixels": 200})
     angles = np.deg2rad(np.linspace(-1.2, 1.2, 49))
     c = centroid_px(render_sweep(scene, angles))
     ideal = scene.lens.focal_length_mm * np.tan(angles) / (scene.ccd.pitch_um * 1e-3)
@@ -77,11 +87,11 @@ def test_centroid_follows_f_tan_angle_over_the_field(preset):
     # the CCD sits at best focus, a little inside f: the scale is (d_ccd + t/n) / f
     assert slope == pytest.approx(1.0, abs=3e-3)
     assert abs(offset - 99.5) < 2e-3
-    assert np.abs(residual).max() < 0.01
+    assert np.abs(residual).max() < 1e-3      # no render noise: the lens's own distortion
 
 
 def test_render_noise_in_centroid_at_default_spp(preset):
-    tracers = [StripTracer(preset, seed=s) for s in range(24)]
+    tracers = [StripTracer(preset, seed=s, integrator="stochastic") for s in range(24)]
     angles = np.deg2rad([-0.8, 0.3, 0.8])
     c = np.array([centroid_px(t.render(angles, np.arange(3))) for t in tracers])
     sigma = c.std(axis=0, ddof=1)
@@ -91,21 +101,25 @@ def test_render_noise_in_centroid_at_default_spp(preset):
 
 def test_mesh_faceting_moves_centroid_below_a_ten_thousandth_px(preset):
     angles = np.deg2rad([0.0, 0.6, 1.0])
-    coarse = centroid_px(StripTracer(preset, spp=64, segments=64).render(angles, np.arange(3)))
-    fine = centroid_px(StripTracer(preset, spp=64, segments=1024).render(angles, np.arange(3)))
+    coarse = centroid_px(StripTracer(preset, segments=64).render(angles, np.arange(3)))
+    fine = centroid_px(StripTracer(preset, segments=1024).render(angles, np.arange(3)))
     assert np.abs(coarse - fine).max() <= 1e-4
 
 
-def test_frame_does_not_depend_on_its_batch(preset):
-    tracer = StripTracer(preset, spp=16)
+@pytest.mark.parametrize("integrator", ["deterministic", "stochastic"])
+def test_frame_does_not_depend_on_its_batch(preset, integrator):
+    tracer = StripTracer(replace(preset, {"render.disc_steps": 64}), spp=16,
+                         integrator=integrator)
     angles = np.deg2rad(np.linspace(-1, 1, 7))
     together = tracer.render(angles, np.arange(7))
     alone = tracer.render(angles[4:5], np.arange(4, 5))
     assert np.array_equal(together[4], alone[0])
 
 
-def test_kernels_compile_once_per_sweep(preset):
-    scene = replace(preset, {"render.spp": 8, "render.batch_frames": 5, "sweep.count": 17})
+@pytest.mark.parametrize("integrator", ["deterministic", "stochastic"])
+def test_kernels_compile_once_per_sweep(preset, integrator):
+    scene = replace(preset, {"render.spp": 8, "render.batch_frames": 5, "sweep.count": 17,
+                             "render.disc_steps": 64, "render.integrator": integrator})
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()  # clear
@@ -129,11 +143,11 @@ def test_rendered_sunspot_matches_the_analytic_dip(preset):
     from validation.cases import asymmetry
 
     angle = np.deg2rad([0.1])
-    clean = StripTracer(preset, spp=1024).render(angle, np.arange(1))
+    clean = StripTracer(preset).render(angle, np.arange(1))
     rendered = []
     for frac in (0.003, 0.01):
-        spotted = StripTracer(replace(preset, {"sun.sunspot_area_fraction": frac}),
-                              spp=1024).render(angle, np.arange(1))
+        spotted = StripTracer(replace(preset, {"sun.sunspot_area_fraction": frac})).render(
+            angle, np.arange(1))
         rendered.append(threshold_centroid(spotted, threshold_fraction=0.1).position_px[0]
                         - threshold_centroid(clean, threshold_fraction=0.1).position_px[0])
     disc = disc_model(preset)
@@ -150,7 +164,7 @@ def test_the_presets_exposure_puts_snr_300_in_the_rendered_peak():
     from detector.model import delta_sigma, exposure_for_snr_ms
 
     scene = load_scene("feng1987")
-    strip = StripTracer(scene, spp=4096, seed=11).render(np.array([0.0]), np.arange(1))
+    strip = StripTracer(scene).render(np.array([0.0]), np.arange(1))
     det = scene.detector
     ms = exposure_for_snr_ms(det, scene.ccd, scene.sun.wavelength_nm, float(strip.max()),
                              1 / delta_sigma(det))

@@ -14,7 +14,7 @@ from validation.two_axis import coupling_study
 
 @pytest.fixture(scope="module")
 def preset():
-    return replace(load_scene(), {"render.spp": 64})
+    return load_scene()
 
 
 def test_zero_cross_angle_equals_the_single_axis_render(preset):
@@ -25,13 +25,15 @@ def test_zero_cross_angle_equals_the_single_axis_render(preset):
     assert np.array_equal(two[:, 0], single)
 
 
-def test_swapping_the_axes_swaps_the_channels(preset):
-    tracer = StripTracer(preset, spp=256)
+@pytest.mark.parametrize(("integrator", "bound"), [("deterministic", 1e-4),
+                                                   ("stochastic", 0.01)])
+def test_swapping_the_axes_swaps_the_channels(preset, integrator, bound):
+    tracer = StripTracer(preset, integrator=integrator)
     a, b = np.deg2rad([0.7, -0.3, 1.0]), np.deg2rad([-0.4, 0.9, 1.1])
     x_ab = tracer.render(a, np.arange(3), b, "x")
     y_ba = tracer.render(b, np.arange(3), a, "y")
-    assert np.abs(x_ab - y_ba).max() < 0.01 * x_ab.max()
-    assert centroid_px(x_ab) == pytest.approx(centroid_px(y_ba), abs=2e-3)
+    assert np.abs(x_ab - y_ba).max() < bound * x_ab.max()
+    assert centroid_px(x_ab) == pytest.approx(centroid_px(y_ba), abs=0.2 * bound)
 
 
 def test_frames_are_orthonormal_and_reduce_to_single_axis():

@@ -1,0 +1,311 @@
+"""The deterministic image: the Sun through the lens on a structured grid, no render noise.
+
+Each frame's image-forming light (the Sun's disc through the lens's curved and flat
+faces, and the CCD window if any) is integrated on the grid of
+:mod:`render.quadrature`: ``aperture_nodes`` Gauss-Legendre nodes a across the aperture
+stop, ``disc_steps`` steps of psi across the disc (p_x = sin psi) and, at each step
+boundary, ``chord_nodes`` Gauss nodes v along the disc's chord (p_y = v cos psi), in a
+rule made for the limb-darkened (and spotted) radiance. Every grid point is one ray,
+traced like the Monte Carlo paths of :class:`render.tracer.StripTracer`: through the
+lens mesh's ``dielectric`` BSDF (transmission lobe, Fresnel-weighted) onto the CCD.
+
+Rays of one aperture node and one chord node form a polyline across the disc (a
+"line"); a step of it lands on a short stretch of the CCD. Its power (the trapezoid rule
+in psi of the ray's cosine and Fresnel factor, times the step's exact share of the
+radiance, :func:`render.quadrature.step_scales`) is spread over that stretch exactly as
+a piecewise-linear model of the step says (landing position linear in p_x between the
+step's two rays, power density linear in psi), so the pixel edges cut it exactly where
+they fall and nothing is sampled. The limb is the edge of the (psi, v) domain, so it is
+never crossed inside a step; a vignetting lens's rim is found for each direction and the
+aperture's rule mapped onto what is clear (:meth:`GridImage._clear_aperture`).
+
+Units: mm; powers per unit band length (W m^-2 nm^-1 mm, as the tracer's paths).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from render.quadrature import DiscGrid, disc_grid
+from render.sun import disc_direction, disc_point
+from render.variant import mitsuba
+from scenes.schema import Render
+
+#: Pixel-bin index of power that misses the array (folded into one overflow bin).
+OFF_ARRAY = 2**32 - 1
+#: The footprint's bound on a disc step's image is this many times the geometric estimate.
+SPAN_MARGIN = 2.0
+#: Halvings of the search for a vignetted direction's clear aperture.
+BISECTIONS = 20
+#: The test rays at the stop's ends sit this fraction of its half-width inside them.
+END_INSET = 1e-6
+
+
+def disc_weight(disc):
+    """numpy (p_x, p_y) -> radiance x dOmega / (dp_x dp_y), float64, the disc's known factor."""
+
+    def weight(px, py):
+        mi = mitsuba()
+        import drjit as dr
+
+        shape = np.shape(px)
+        f64 = dr.float64_array_t(mi.Float)
+        radiance, solid = disc_point(disc, f64(np.ravel(px)), f64(np.ravel(py)))
+        radiance = np.broadcast_to(np.asarray(radiance, dtype=float), solid.shape)
+        return (radiance * np.asarray(solid, dtype=float)).reshape(shape)
+
+    return weight
+
+
+def spot_gap(disc) -> dict:
+    """The sunspot as :func:`render.quadrature.disc_grid` takes it (nothing without one).
+
+    The spot is the disc (p_x - offset)^2 + p_y^2 < area fraction (its radius in disc
+    radii is the square root of its area fraction): ``gap`` maps p_x to the half-width
+    in p_y of its dark chord, ``gap_ends`` are the p_x where that chord opens and closes.
+    """
+    if disc.spot_area <= 0:
+        return {}
+    radius = float(np.sqrt(disc.spot_area))
+    return {"gap": lambda px: np.sqrt(np.clip(disc.spot_area - (px - disc.spot_offset) ** 2,
+                                              0, None)),
+            "gap_ends": (disc.spot_offset - radius, disc.spot_offset + radius)}
+
+
+def footprint_pixels(grid: DiscGrid, lever_mm: float, tan_radius: float,
+                     pitch_mm: float) -> int:
+    """How many pixels one disc step's image may touch (>= 2), from the geometry.
+
+    Notes
+    -----
+    For a fixed aperture point, the landing position moves by about lever x tan R x dp_x
+    (lever: the lens-to-CCD distance) and dp_x <= dpsi; :data:`SPAN_MARGIN` covers
+    tilts, rotations and aberration. :meth:`GridImage.power` checks the bound.
+    """
+    dpsi = float(grid.psi[1] - grid.psi[0])
+    return int(np.floor(SPAN_MARGIN * lever_mm * tan_radius * dpsi / pitch_mm)) + 2
+
+
+class GridImage:
+    """The deterministic image of one tracer's scene: per-sweep grid, kernels compile once.
+
+    Parameters
+    ----------
+    tracer : render.tracer.StripTracer
+        Supplies the lens mesh, the stop, the CCD and the disc.
+    settings : scenes.schema.Render
+        ``aperture_nodes``, ``chord_nodes``, ``disc_steps``.
+    """
+
+    def __init__(self, tracer, settings: Render):
+        mi = mitsuba()
+        s = tracer.setup
+        self.tracer = tracer
+        self.grid = disc_grid(disc_weight(s.disc), settings.aperture_nodes,
+                              settings.chord_nodes, settings.disc_steps, **spot_gap(s.disc))
+        gr = self.grid
+        self.steps = len(gr.psi) - 1
+        self.dpsi = float(gr.psi[1] - gr.psi[0])
+        self.span = footprint_pixels(gr, s.geom.vertex_z_mm, s.disc.tan_radius, s.pitch_mm)
+        # per-sweep tables, gathered by index (no per-frame Python scalar in a kernel)
+        self._a = mi.Float(gr.a.astype(np.float32))
+        self._aw = mi.Float(gr.a_weight.astype(np.float32))
+        self._px = mi.Float(np.sin(gr.psi).astype(np.float32))
+        self._cos = mi.Float(np.cos(gr.psi).astype(np.float32))
+        self._psi = mi.Float(gr.psi.astype(np.float32))
+        self._v = mi.Float(gr.v.ravel().astype(np.float32))
+        self._vw = mi.Float(gr.v_weight.ravel().astype(np.float32))
+        self._scale = mi.Float((gr.step_scale * 0.5 * self.dpsi).astype(np.float32))
+
+    @property
+    def rays_per_frame(self) -> int:
+        return self.grid.rays_per_frame
+
+    def power(self, frames: np.ndarray) -> np.ndarray:
+        """Power per unit band length in each pixel, (n * n_pixels + 1,) float64.
+
+        ``frames`` (n, 9) holds each frame's disc centre and tangent basis
+        (:func:`render.sun.sun_frames`); the last entry is what falls off the array.
+
+        Raises
+        ------
+        RuntimeError
+            A disc step's image touched more pixels than the footprint allows for
+            (:func:`footprint_pixels`): raise ``render.disc_steps``.
+        """
+        s = self.tracer.setup
+        n = len(frames)
+        frame_buf = mitsuba().Float(frames.astype(np.float32).ravel())
+        x, g, live = self._rays(frame_buf, n, self._clear_aperture(frame_buf, n))
+        index, weight, widest = self._footprint(x, g, live, n)
+        if widest > self.span:
+            raise RuntimeError(f"render.disc_steps: one disc step's image spans {widest} "
+                               f"pixels (at most {self.span} allowed); raise disc_steps")
+        index = np.minimum(index, n * s.n_pixels)
+        return np.bincount(index, weights=weight, minlength=n * s.n_pixels + 1)
+
+    def _directions(self, frame_buf, f, j, jk):
+        """Propagation directions k (from the Sun) of grid points (frame, psi_j, chord jk)."""
+        mi = mitsuba()
+        import drjit as dr
+
+        fr = [dr.gather(mi.Float, frame_buf, f * 9 + k) for k in range(9)]
+        c, e1, e2 = mi.Vector3f(fr[0:3]), mi.Vector3f(fr[3:6]), mi.Vector3f(fr[6:9])
+        px = dr.gather(mi.Float, self._px, j)
+        py = dr.gather(mi.Float, self._cos, j) * dr.gather(mi.Float, self._v, jk)
+        return -disc_direction(self.tracer.setup.disc, c, e1, e2, px, py)
+
+    def _land(self, k, a):
+        """Trace the image's ray along k through the stop at a: (CCD x, Fresnel, live)."""
+        tr = self.tracer
+        out, transmittance, active = tr.through_lens(tr.stop_ray(k, a), tr.programs[0])
+        x, forward = tr.ccd_x(out)
+        return x, transmittance, active & forward & (transmittance > 0)
+
+    def _clear_aperture(self, frame_buf, n_frames: int):
+        """Each direction's clear stretch of the aperture: (lo, hi) pairs (mm), interleaved.
+
+        Notes
+        -----
+        A direction's rays that get through the lens (neither an edge nor a cap, nor the
+        window's sides) form one interval of the stop's coordinate a (a convex lens).
+        Where a ray just inside an end of the stop is lost (a tilted lens vignettes at
+        its rim), the interval's end is found by bisection between it and the stop's
+        centre (:data:`BISECTIONS` halvings, D / 2^21 for D = 10 mm); the aperture's
+        Gauss rule is then mapped onto the interval, so the integrand it sees stays
+        smooth. A direction whose central ray is lost counts as dark.
+        """
+        mi = mitsuba()
+        import drjit as dr
+
+        g = self.tracer.setup.geom
+        n_v, nodes = self.grid.v.shape[1], self.steps + 1
+        lane = dr.arange(mi.UInt32, n_frames * nodes * n_v * 2)
+        q = lane // 2                                   # (frame, psi_j, chord) direction
+        side = mi.Float(lane - q * 2) * 2.0 - 1.0       # -1: low end, +1: high end
+        f = q // (nodes * n_v)
+        jk = q - f * (nodes * n_v)
+        k = self._directions(frame_buf, f, jk // n_v, jk)
+        end = side * (0.5 * g.aperture_mm * (1.0 - END_INSET))
+        end_ok = self._land(k, end)[2]
+        centre_ok = self._land(k, mi.Float(0.0))[2]
+
+        def cond(it, live, dead, need):
+            return need & (it < BISECTIONS)
+
+        def body(it, live, dead, need):
+            mid = 0.5 * (live + dead)
+            ok = self._land(k, mid)[2]
+            return it + 1, dr.select(ok, mid, live), dr.select(ok, dead, mid), need
+
+        _, live, dead, _ = dr.while_loop(
+            state=(mi.UInt32(0), mi.Float(0.0) * side, end, ~end_ok & centre_ok),
+            cond=cond, body=body)
+        bound = dr.select(end_ok, side * (0.5 * g.aperture_mm),
+                          dr.select(centre_ok, 0.5 * (live + dead), 0.0))
+        dr.eval(bound)
+        return bound
+
+    def _rays(self, frame_buf, n_frames: int, bounds):
+        """Trace every grid ray of a batch: landing x (mm), weight per unit psi, live."""
+        mi = mitsuba()
+        import drjit as dr
+
+        n_v, nodes = self.grid.v.shape[1], self.steps + 1
+        per = self.grid.rays_per_frame
+        idx = dr.arange(mi.UInt32, n_frames * per)
+        f = idx // per
+        r = idx - f * per
+        line = r // nodes
+        j = r - line * nodes
+        i = line // n_v
+        jk = j * n_v + (line - i * n_v)
+        k = self._directions(frame_buf, f, j, jk)
+        q = f * (nodes * n_v) + jk
+        lo, hi = dr.gather(mi.Float, bounds, 2 * q), dr.gather(mi.Float, bounds, 2 * q + 1)
+        half = 0.5 * (hi - lo)
+        a = lo + (dr.gather(mi.Float, self._a, i) + 1.0) * half
+        x, transmittance, active = self._land(k, a)
+        # radiance x dOmega is in the chord weights; the ray brings its cosine and Fresnel
+        weight = dr.gather(mi.Float, self._aw, i) * half * dr.gather(mi.Float, self._vw, jk) \
+            * -k.z * transmittance
+        g = dr.select(active, weight, 0.0)
+        x = dr.select(active, x, 0.0)
+        dr.eval(x, g, active)
+        return x, g, active
+
+    def _footprint(self, x, g, live, n_frames: int):
+        """Each disc step's power spread over the pixels its image covers.
+
+        Returns bin indices and powers (``span`` of each per step, frame-major, each
+        frame's steps in grid order: the sums do not depend on the batch) and the most
+        pixels one step's image touched.
+
+        Notes
+        -----
+        A step from ray 0 to ray 1 (psi_0 to psi_0 + dpsi, landing x_0, x_1, weights
+        g_0, g_1 per unit psi) carries P = c dpsi (g_0 + g_1) / 2 (c its step scale,
+        :func:`render.quadrature.step_scales`). At the fraction t of
+        the way from x_0 to x_1, the model's p_x is p_0 + t (p_1 - p_0) (landing linear
+        in p_x: the lens maps directions nearly linearly, p_x = sin psi is not), its psi
+        fraction s = (asin p_x - psi_0) / dpsi, and the power on ray 0's side
+        P F(t), F = (g_0 s + (g_1 - g_0) s^2 / 2) / ((g_0 + g_1) / 2) (density linear in
+        psi). Each pixel edge inside the step splits it there. A step with one lost ray
+        (an edge or a cap of the lens) keeps the trapezoid's half at its live ray.
+        """
+        mi = mitsuba()
+        import drjit as dr
+
+        s = self.tracer.setup
+        lines, steps, nodes = self.grid.lines, self.steps, self.steps + 1
+        q = dr.arange(mi.UInt32, n_frames * lines * steps)
+        fl = q // steps                          # frame * lines + line
+        j = q - fl * steps
+        r0 = fl * nodes + j
+        x0, x1 = dr.gather(mi.Float, x, r0), dr.gather(mi.Float, x, r0 + 1)
+        g0, g1 = dr.gather(mi.Float, g, r0), dr.gather(mi.Float, g, r0 + 1)
+        ok0, ok1 = dr.gather(mi.Bool, live, r0), dr.gather(mi.Bool, live, r0 + 1)
+        p0, p1 = dr.gather(mi.Float, self._px, j), dr.gather(mi.Float, self._px, j + 1)
+        psi0 = dr.gather(mi.Float, self._psi, j)
+        both = ok0 & ok1
+        lo = dr.select(both, dr.minimum(x0, x1), dr.select(ok0, x0, x1))
+        hi = dr.select(both, dr.maximum(x0, x1), lo)
+        half = 0.5 * s.n_pixels
+        first = mi.Int32(dr.floor(lo / s.pitch_mm + half))
+        widest = mi.Int32(dr.floor(hi / s.pitch_mm + half)) - first + 1
+        power = (g0 + g1) * dr.gather(mi.Float, self._scale, j)
+        dx = x1 - x0
+        rising = dx >= 0
+        split = both & (dx != 0)
+        frame = fl // lines
+        below_prev = mi.Float(0.0)
+        index, weight = [], []
+        for k in range(self.span):
+            if k < self.span - 1:
+                edge = (mi.Float(first + (k + 1)) - half) * s.pitch_mm
+                t = (edge - x0) / dr.select(split, dx, 1.0)
+                f = _psi_fraction(dr.clip(t, 0.0, 1.0), p0, p1, psi0, self.dpsi, g0, g1)
+                f = dr.select(t >= 1.0, 1.0, dr.select(t <= 0.0, 0.0, f))
+                below = dr.select(split, dr.select(rising, f, 1.0 - f), 1.0)
+            else:
+                below = mi.Float(1.0)
+            pix = first + k
+            on = (pix >= 0) & (pix < s.n_pixels) & (ok0 | ok1)
+            index.append(dr.select(on, frame * s.n_pixels + mi.UInt32(pix), OFF_ARRAY))
+            weight.append(power * (below - below_prev))
+            below_prev = below
+        most = dr.max(dr.select(ok0 | ok1, widest, 0))
+        dr.eval(*index, *weight, most)
+        return (np.concatenate([a.numpy() for a in index]),
+                np.concatenate([a.numpy() for a in weight]).astype(np.float64),
+                int(most.numpy().max()) if n_frames else 0)
+
+
+def _psi_fraction(t, p0, p1, psi0, dpsi: float, g0, g1):
+    """F(t) of :meth:`GridImage._footprint`: the share of a step's power on ray 0's side."""
+    import drjit as dr
+
+    pe = dr.clip(p0 + t * (p1 - p0), -1.0, 1.0)
+    s = dr.clip((dr.asin(pe) - psi0) * (1.0 / dpsi), 0.0, 1.0)
+    total = g0 + g1
+    return dr.select(total > 0, (g0 * s + (g1 - g0) * (s * s * 0.5)) / (total * 0.5), s)
