@@ -1,7 +1,12 @@
 """Benchmark: cost per frame of each added physical effect against the monochrome
-single-axis frame, measured in one run (the preset, its default spp, 64-frame batches).
+single-axis frame, measured in one run (the preset, its default spp and grid, 64-frame
+batches), for the deterministic image (the default) and the stochastic one side by side.
 
 Usage: python benchmarks/effects.py
+
+Stray light stays Monte Carlo under both integrators (at the preset's spp); a band frame
+renders each wavelength sample's image on the whole grid (deterministic) or shares the
+spp among the samples (stochastic).
 """
 
 from __future__ import annotations
@@ -50,13 +55,19 @@ def main() -> int:
                                                            "stray.earth_angle_deg": 63.8})),
         ("sunspot (1 % of the disc)", replace(base, {"sun.sunspot_area_fraction": 0.01})),
     ]
-    rows = [(name, *per_frame_s(sc)) for name, sc in cases]
-    ref = rows[0][2]
-    print(f"effects benchmark: {N_FRAMES} frames at spp {base.render.spp}, 2-core machine "
-          "(render_sweep builds its tracer each time; the first sweep also compiles the kernels)")
-    print(f"{'effect':<46}{'first ms/frame':>16}{'steady ms/frame':>17}{'x baseline':>12}")
-    for name, first, steady in rows:
-        print(f"{name:<46}{1e3 * first:>16.2f}{1e3 * steady:>17.2f}{steady / ref:>12.2f}")
+    integrators = ("deterministic", "stochastic")
+    rows = [(name, *(per_frame_s(replace(sc, {"render.integrator": i}))[1] for i in integrators))
+            for name, sc in cases]
+    ref = rows[0][1:]
+    print(f"effects benchmark: {N_FRAMES} frames, spp {base.render.spp}, grid "
+          f"{base.render.aperture_nodes} x {base.render.chord_nodes} x "
+          f"{base.render.disc_steps}, 2-core machine (render_sweep builds its tracer each "
+          "time; best steady sweep of 3 after a first one that also compiles the kernels)")
+    print(f"{'effect':<46}{'determ. ms/frame':>18}{'x baseline':>12}{'stoch. ms/frame':>17}"
+          f"{'x baseline':>12}{'det / stoch':>13}")
+    for name, det, mc in rows:
+        print(f"{name:<46}{1e3 * det:>18.2f}{det / ref[0]:>12.2f}{1e3 * mc:>17.2f}"
+              f"{mc / ref[1]:>12.2f}{det / mc:>13.2f}")
     return 0
 
 

@@ -119,7 +119,14 @@ class GridImage:
 
     @property
     def rays_per_frame(self) -> int:
+        """The grid's rays per frame (aperture nodes x chord nodes x step boundaries)."""
         return self.grid.rays_per_frame
+
+    @property
+    def traced_per_frame(self) -> int:
+        """Every ray traced per frame: the grid's and the clear-aperture probes' (three per
+        direction; a vignetting lens adds up to :data:`BISECTIONS` per end it clips)."""
+        return self.grid.rays_per_frame + 3 * self.grid.v.size
 
     def power(self, frames: np.ndarray) -> np.ndarray:
         """Power per unit band length in each pixel, (n * n_pixels + 1,) float64.
