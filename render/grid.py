@@ -178,9 +178,12 @@ class GridImage:
         window's sides) form one interval of the stop's coordinate a (a convex lens).
         Where a ray just inside an end of the stop is lost (a tilted lens vignettes at
         its rim), the interval's end is found by bisection between it and the stop's
-        centre (:data:`BISECTIONS` halvings, D / 2^21 for D = 10 mm); the aperture's
-        Gauss rule is then mapped onto the interval, so the integrand it sees stays
-        smooth. A direction whose central ray is lost counts as dark.
+        centre (:data:`BISECTIONS` halvings, D / 2^21 for D = 10 mm) on those directions
+        alone; the aperture's Gauss rule is then mapped onto the interval, so the
+        integrand it sees stays smooth. A direction whose central ray is lost counts as
+        dark. (Each halving is its own kernel launch, not a symbolic loop: once, a
+        symbolic loop around the lens trace failed to compile in Dr.Jit 1.5, its LLVM IR
+        defining one callable twice; it did not happen again, but the loop is gone.)
         """
         mi = mitsuba()
         import drjit as dr
@@ -196,21 +199,20 @@ class GridImage:
         end = side * (0.5 * g.aperture_mm * (1.0 - END_INSET))
         end_ok = self._land(k, end)[2]
         centre_ok = self._land(k, mi.Float(0.0))[2]
-
-        def cond(it, live, dead, need):
-            return need & (it < BISECTIONS)
-
-        def body(it, live, dead, need):
-            mid = 0.5 * (live + dead)
-            ok = self._land(k, mid)[2]
-            return it + 1, dr.select(ok, mid, live), dr.select(ok, dead, mid), need
-
-        _, live, dead, _ = dr.while_loop(
-            state=(mi.UInt32(0), mi.Float(0.0) * side, end, ~end_ok & centre_ok),
-            cond=cond, body=body)
-        bound = dr.select(end_ok, side * (0.5 * g.aperture_mm),
-                          dr.select(centre_ok, 0.5 * (live + dead), 0.0))
-        dr.eval(bound)
+        bound = dr.select(end_ok, side * (0.5 * g.aperture_mm), 0.0)
+        dr.eval(bound, end_ok, centre_ok)
+        clipped = dr.compress(~end_ok & centre_ok)      # the vignetted ends, in lane order
+        if len(clipped):
+            kc = mi.Vector3f([dr.gather(mi.Float, c, clipped) for c in (k.x, k.y, k.z)])
+            live, dead = mi.Float(0.0) * dr.gather(mi.Float, side, clipped), \
+                dr.gather(mi.Float, end, clipped)
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (live + dead)
+                ok = self._land(kc, mid)[2]
+                live, dead = dr.select(ok, mid, live), dr.select(ok, dead, mid)
+                dr.eval(live, dead)
+            dr.scatter(bound, 0.5 * (live + dead), clipped)
+            dr.eval(bound)
         return bound
 
     def _rays(self, frame_buf, n_frames: int, bounds):
