@@ -62,7 +62,7 @@ def ladder(quick: bool) -> dict:
         tracer = StripTracer(_grid(scene, na, nv, ns))
         strips = tracer.render(theta, np.arange(3))
         rms, worst = pixel_errors(strips, ref)
-        rows["deterministic"].append((tracer.grid.traced_per_frame, rms, worst,
+        rows["deterministic"].append((tracer.image.traced_per_frame, rms, worst,
                                       float(np.abs(centroid(strips) - centroid(ref)).max()),
                                       f"{na}x{nv}x{ns}"))
     mc = replace(scene, {"render.integrator": "stochastic"})

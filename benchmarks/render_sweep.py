@@ -146,7 +146,7 @@ def run_deterministic(sizes: Sizes, ref: np.ndarray) -> dict:
                      for s in range(2)])
     rms, worst = pixel_errors(runs, ref)
     tracer = StripTracer(scene)
-    return {"frames": frames, "sweep_s": sweep_s, "rays": tracer.grid.traced_per_frame,
+    return {"frames": frames, "sweep_s": sweep_s, "rays": tracer.image.traced_per_frame,
             "frame_s": _frame_seconds(tracer, sizes.timing_frames), "rms": rms,
             "worst": worst, "centroid": float(np.abs(centroid(runs[0]) - centroid(ref)).max()),
             "seed_spread": float(np.abs(runs[1] - runs[0]).max()), "rss_gib": peak_rss_gib()}

@@ -24,6 +24,8 @@ Units: mm; powers per unit band length (W m^-2 nm^-1 mm, as the tracer's paths).
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from render.quadrature import DiscGrid, disc_grid
@@ -248,24 +250,40 @@ class GridImage:
 
         Returns bin indices and powers (``span`` of each per step, frame-major, each
         frame's steps in grid order: the sums do not depend on the batch) and the most
-        pixels one step's image touched.
-
-        Notes
-        -----
-        A step from ray 0 to ray 1 (psi_0 to psi_0 + dpsi, landing x_0, x_1, weights
-        g_0, g_1 per unit psi) carries P = c dpsi (g_0 + g_1) / 2 (c its step scale,
-        :func:`render.quadrature.step_scales`). At the fraction t of
-        the way from x_0 to x_1, the model's p_x is p_0 + t (p_1 - p_0) (landing linear
-        in p_x: the lens maps directions nearly linearly, p_x = sin psi is not), its psi
-        fraction s = (asin p_x - psi_0) / dpsi, and the power on ray 0's side
-        P F(t), F = (g_0 s + (g_1 - g_0) s^2 / 2) / ((g_0 + g_1) / 2) (density linear in
-        psi). Each pixel edge inside the step splits it there. A step with one lost ray
-        (an edge or a cap of the lens) keeps the trapezoid's half at its live ray.
+        pixels one step's image touched. Pixel ``first + k`` gets the step's power between
+        its edges (:func:`_share_below`); the last takes the rest.
         """
         mi = mitsuba()
         import drjit as dr
 
         s = self.tracer.setup
+        st = self._steps(x, g, live, n_frames)
+        half = 0.5 * s.n_pixels
+        first = mi.Int32(dr.floor(st.lo / s.pitch_mm + half))
+        widest = mi.Int32(dr.floor(st.hi / s.pitch_mm + half)) - first + 1
+        below_prev = mi.Float(0.0)
+        index, weight = [], []
+        for k in range(self.span):
+            below = mi.Float(1.0)
+            if k < self.span - 1:
+                below = _share_below(st, (mi.Float(first + (k + 1)) - half) * s.pitch_mm,
+                                     self.dpsi)
+            pix = first + k
+            on = (pix >= 0) & (pix < s.n_pixels) & (st.ok0 | st.ok1)
+            index.append(dr.select(on, st.frame * s.n_pixels + mi.UInt32(pix), OFF_ARRAY))
+            weight.append(st.power * (below - below_prev))
+            below_prev = below
+        most = dr.max(dr.select(st.ok0 | st.ok1, widest, 0))
+        dr.eval(*index, *weight, most)
+        return (np.concatenate([a.numpy() for a in index]),
+                np.concatenate([a.numpy() for a in weight]).astype(np.float64),
+                int(most.numpy().max()) if n_frames else 0)
+
+    def _steps(self, x, g, live, n_frames: int) -> Step:
+        """Every disc step of a batch (frame-major, then line, then psi) from its two rays."""
+        mi = mitsuba()
+        import drjit as dr
+
         lines, steps, nodes = self.grid.lines, self.steps, self.steps + 1
         q = dr.arange(mi.UInt32, n_frames * lines * steps)
         fl = q // steps                          # frame * lines + line
@@ -274,47 +292,62 @@ class GridImage:
         x0, x1 = dr.gather(mi.Float, x, r0), dr.gather(mi.Float, x, r0 + 1)
         g0, g1 = dr.gather(mi.Float, g, r0), dr.gather(mi.Float, g, r0 + 1)
         ok0, ok1 = dr.gather(mi.Bool, live, r0), dr.gather(mi.Bool, live, r0 + 1)
-        p0, p1 = dr.gather(mi.Float, self._px, j), dr.gather(mi.Float, self._px, j + 1)
-        psi0 = dr.gather(mi.Float, self._psi, j)
         both = ok0 & ok1
         lo = dr.select(both, dr.minimum(x0, x1), dr.select(ok0, x0, x1))
-        hi = dr.select(both, dr.maximum(x0, x1), lo)
-        half = 0.5 * s.n_pixels
-        first = mi.Int32(dr.floor(lo / s.pitch_mm + half))
-        widest = mi.Int32(dr.floor(hi / s.pitch_mm + half)) - first + 1
-        power = (g0 + g1) * dr.gather(mi.Float, self._scale, j)
-        dx = x1 - x0
-        rising = dx >= 0
-        split = both & (dx != 0)
-        frame = fl // lines
-        below_prev = mi.Float(0.0)
-        index, weight = [], []
-        for k in range(self.span):
-            if k < self.span - 1:
-                edge = (mi.Float(first + (k + 1)) - half) * s.pitch_mm
-                t = (edge - x0) / dr.select(split, dx, 1.0)
-                f = _psi_fraction(dr.clip(t, 0.0, 1.0), p0, p1, psi0, self.dpsi, g0, g1)
-                f = dr.select(t >= 1.0, 1.0, dr.select(t <= 0.0, 0.0, f))
-                below = dr.select(split, dr.select(rising, f, 1.0 - f), 1.0)
-            else:
-                below = mi.Float(1.0)
-            pix = first + k
-            on = (pix >= 0) & (pix < s.n_pixels) & (ok0 | ok1)
-            index.append(dr.select(on, frame * s.n_pixels + mi.UInt32(pix), OFF_ARRAY))
-            weight.append(power * (below - below_prev))
-            below_prev = below
-        most = dr.max(dr.select(ok0 | ok1, widest, 0))
-        dr.eval(*index, *weight, most)
-        return (np.concatenate([a.numpy() for a in index]),
-                np.concatenate([a.numpy() for a in weight]).astype(np.float64),
-                int(most.numpy().max()) if n_frames else 0)
+        return Step(x0=x0, x1=x1, g0=g0, g1=g1, ok0=ok0, ok1=ok1, lo=lo,
+                    hi=dr.select(both, dr.maximum(x0, x1), lo),
+                    p0=dr.gather(mi.Float, self._px, j), p1=dr.gather(mi.Float, self._px, j + 1),
+                    psi0=dr.gather(mi.Float, self._psi, j),
+                    power=(g0 + g1) * dr.gather(mi.Float, self._scale, j), frame=fl // lines)
 
 
-def _psi_fraction(t, p0, p1, psi0, dpsi: float, g0, g1):
-    """F(t) of :meth:`GridImage._footprint`: the share of a step's power on ray 0's side."""
+class Step(NamedTuple):
+    """A batch's disc steps (Dr.Jit arrays, one lane each): rays 0 and 1 at its ends.
+
+    x0, x1 landing (mm), g0, g1 weights per unit psi, ok0, ok1 whether each ray got
+    through, lo/hi the ends of its image (a step with one live ray is a point there),
+    p0, p1 = sin psi at its ends, psi0 its start, power its power, frame its frame.
+    """
+
+    x0: Any
+    x1: Any
+    g0: Any
+    g1: Any
+    ok0: Any
+    ok1: Any
+    lo: Any
+    hi: Any
+    p0: Any
+    p1: Any
+    psi0: Any
+    power: Any
+    frame: Any
+
+
+def _share_below(st: Step, edge, dpsi: float):
+    """The share of each step's power that lands below ``edge`` (mm).
+
+    Notes
+    -----
+    A step from ray 0 to ray 1 (psi_0 to psi_0 + dpsi, landing x_0, x_1, weights g_0, g_1
+    per unit psi) carries P = c dpsi (g_0 + g_1) / 2 (c its step scale,
+    :func:`render.quadrature.step_scales`). At the fraction t of the way from x_0 to
+    x_1, the model's p_x is p_0 + t (p_1 - p_0) (landing linear in p_x: the lens maps
+    directions nearly linearly, p_x = sin psi is not), its psi fraction
+    s = (asin p_x - psi_0) / dpsi, and the power on ray 0's side P F(t),
+    F = (g_0 s + (g_1 - g_0) s^2 / 2) / ((g_0 + g_1) / 2) (density linear in psi). Below
+    the edge is F(t) if the image runs up from x_0, 1 - F(t) if down. A step with one lost
+    ray (an edge or a cap of the lens), or of no length, is a point at its live end: all
+    of it is below any edge above that.
+    """
     import drjit as dr
 
-    pe = dr.clip(p0 + t * (p1 - p0), -1.0, 1.0)
-    s = dr.clip((dr.asin(pe) - psi0) * (1.0 / dpsi), 0.0, 1.0)
-    total = g0 + g1
-    return dr.select(total > 0, (g0 * s + (g1 - g0) * (s * s * 0.5)) / (total * 0.5), s)
+    dx = st.x1 - st.x0
+    split = st.ok0 & st.ok1 & (dx != 0)
+    t = (edge - st.x0) / dr.select(split, dx, 1.0)
+    pe = dr.clip(st.p0 + dr.clip(t, 0.0, 1.0) * (st.p1 - st.p0), -1.0, 1.0)
+    s = dr.clip((dr.asin(pe) - st.psi0) * (1.0 / dpsi), 0.0, 1.0)
+    total = st.g0 + st.g1
+    f = dr.select(total > 0, (st.g0 * s + (st.g1 - st.g0) * (s * s * 0.5)) / (total * 0.5), s)
+    f = dr.select(t >= 1.0, 1.0, dr.select(t <= 0.0, 0.0, f))
+    return dr.select(split, dr.select(dx >= 0, f, 1.0 - f), 1.0)

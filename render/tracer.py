@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from render.grid import GridImage
 from render.lens import (
     LensGeometry,
     WindowGeometry,
@@ -138,15 +139,13 @@ class StripTracer:
         self.mi_scene = mi.load_dict(shapes)
         self.earth = earth_constants(scene, self.setup) if stray.earth_albedo > 0 else None
         self.integrator = integrator or scene.render.integrator
-        self.grid = None
+        self.image = None                   # the deterministic image, if it is the integrator
         if self.integrator == "deterministic":
-            from render.grid import GridImage
-
-            self.grid = GridImage(self, scene.render)
+            self.image = GridImage(self, scene.render)
         elif self.integrator != "stochastic":
             raise ValueError(f"integrator {self.integrator!r}: deterministic or stochastic")
         # what stays Monte Carlo: the stray light, and the image too without the grid
-        self.mc_programs = self.programs[1:] if self.grid else self.programs
+        self.mc_programs = self.programs[1:] if self.image else self.programs
         self._points = None
         if self.mc_programs or self.earth is not None:
             self._points = mi.UInt32(sobol_points(self.setup.paths_per_frame,
@@ -165,8 +164,8 @@ class StripTracer:
         n = len(stage_angle_rad)
         frames = sun_frames(stage_angle_rad, cross_angle_rad, channel)
         sums = np.zeros(n * s.n_pixels + 1)
-        if self.grid is not None:
-            sums += self.grid.power(frames)
+        if self.image is not None:
+            sums += self.image.power(frames)
         if self._points is not None:
             gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed))
             # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin

@@ -80,7 +80,7 @@ def test_grid_weights_integrate_the_suns_irradiance(spot):
     scene = replace(load_scene(), {"sun.sunspot_area_fraction": spot})
     disc = disc_model(scene)
     tracer = StripTracer(scene)
-    grid = tracer.grid.grid
+    grid = tracer.image.grid
     px = np.sin(grid.psi)[:, None]
     py = np.cos(grid.psi)[:, None] * grid.v
     cos_rho = 1.0 / np.sqrt(1.0 + disc.tan_radius**2 * (px**2 + py**2))
@@ -104,7 +104,7 @@ def test_grid_weights_integrate_the_suns_irradiance(spot):
 
 def test_chord_rule_nodes_avoid_a_spot():
     scene = replace(load_scene(), {"sun.sunspot_area_fraction": 0.01, "render.disc_steps": 64})
-    grid = StripTracer(scene).grid.grid
+    grid = StripTracer(scene).image.grid
     disc = disc_model(scene)
     px = np.sin(grid.psi)[:, None]
     py = np.cos(grid.psi)[:, None] * grid.v
@@ -192,9 +192,9 @@ def test_vignetting_lens_converges_and_agrees_with_the_monte_carlo_tracer():
     power = runs.sum(2)
     assert fine.sum(1) == pytest.approx(power.mean(0), abs=4 * power.std(0, ddof=1).max())
     # and the lens does vignette: some directions' clear stretch ends inside the stop
-    grid = StripTracer(scene).grid
+    image = StripTracer(scene).image
     frames = mitsuba().Float(sun_frames(angles).astype(np.float32).ravel())
-    bounds = np.abs(grid._clear_aperture(frames, 2).numpy())
+    bounds = np.abs(image._clear_aperture(frames, 2).numpy())
     half = 0.5 * scene.lens.aperture_mm
     assert 0.9 * half < bounds.min() < 0.99 * half and bounds.max() == pytest.approx(half)
 
@@ -221,5 +221,5 @@ def test_grid_has_the_rays_its_settings_say():
     scene = replace(load_scene(), {"render.aperture_nodes": 5, "render.chord_nodes": 3,
                                    "render.disc_steps": 40})
     tracer = StripTracer(scene)
-    assert tracer.grid.rays_per_frame == 5 * 3 * 41
+    assert tracer.image.rays_per_frame == 5 * 3 * 41
     assert disc_grid(lambda px, py: np.ones_like(px), 5, 3, 40).v.shape == (41, 3)
