@@ -33,7 +33,8 @@ from render.sun import disc_direction, disc_point
 from render.variant import mitsuba
 from scenes.schema import Render
 
-#: Pixel-bin index of power that misses the array (folded into one overflow bin).
+#: Pixel-bin index of power that misses the array or of a path that never reaches it,
+#: for both integrators (folded into one overflow bin; a sweep-independent literal).
 OFF_ARRAY = 2**32 - 1
 #: The footprint's bound on a disc step's image is this many times the geometric estimate.
 SPAN_MARGIN = 2.0

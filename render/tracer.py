@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from render.grid import GridImage
+from render.grid import OFF_ARRAY, GridImage
 from render.lens import (
     LensGeometry,
     WindowGeometry,
@@ -39,8 +39,6 @@ from scenes.schema import Scene
 
 #: Continuation rays start this far (mm) along their own direction.
 RAY_STEP_MM = 1e-4
-#: Pixel-bin index of a path that does not reach the CCD (a sweep-independent literal).
-LOST = 2**32 - 1
 
 
 @dataclass(frozen=True)
@@ -215,7 +213,7 @@ class StripTracer:
         dr.eval(*[x for pair in outs for x in pair])
         gidx = np.concatenate([g_.numpy() for g_, _ in outs])
         w = np.concatenate([w_.numpy() for _, w_ in outs])
-        return gidx, np.where(gidx != LOST, w, 0.0)
+        return gidx, np.where(gidx != OFF_ARRAY, w, 0.0)
 
     def stop_ray(self, k, a, y=None):
         """The ray along k through the aperture stop at a (mm along the lens's x), and at
@@ -250,7 +248,7 @@ class StripTracer:
         return x, ray.d.z < 0
 
     def pixel_bin(self, ray, f, active):
-        """The pixel bin (frame * n_pixels + pixel) where a ray meets the CCD, or LOST."""
+        """The pixel bin (frame * n_pixels + pixel) where a ray meets the CCD, or OFF_ARRAY."""
         mi = mitsuba()
         import drjit as dr
 
@@ -258,7 +256,7 @@ class StripTracer:
         x, forward = self.ccd_x(ray)
         pix = mi.Int32(dr.floor(x / s.pitch_mm + 0.5 * s.n_pixels))
         active &= (pix >= 0) & (pix < s.n_pixels) & forward
-        return dr.select(active, f * s.n_pixels + mi.UInt32(pix), LOST)
+        return dr.select(active, f * s.n_pixels + mi.UInt32(pix), OFF_ARRAY)
 
     def through_lens(self, ray, program=None, rng=None):
         """Follow a ray through the lens's faces, one event per step of ``program``.
