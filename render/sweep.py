@@ -42,7 +42,7 @@ def render_batches(scene: Scene, stage_angle_rad: np.ndarray, *, cross_angle_rad
     Parameters
     ----------
     scene : Scene
-        Resolved scene (spp, seed and batch size from ``scene.render``).
+        Resolved scene (integrator, grid, spp, seed and batch size from ``scene.render``).
     stage_angle_rad : array (n,)
         Stage angles (rad), frame k at ``stage_angle_rad[k]``.
     cross_angle_rad : float or array (n,)
