@@ -133,8 +133,9 @@ def chord_rules(weight, psi: np.ndarray, n: int, gap: np.ndarray | None = None
     -----
     The rule carries the radiance and the solid angle exactly; what is left for it, the
     rest of the integrand (the ray's cosine and Fresnel transmittance, and where it
-    lands), is smooth and nearly constant along a chord, so two nodes integrate it to
-    its second derivative.
+    lands), is smooth and nearly constant along a chord: n = 2 is exact for its cubic
+    part in v (p_y enters the landing position linearly with a cross angle, and
+    quadratically without).
     """
     return gauss_rules(*chord_measure(weight, psi, gap), n)
 
@@ -164,7 +165,7 @@ def step_scales(weight, psi: np.ndarray, gap_of_psi=None, breaks=(), points: int
 
 @dataclass(frozen=True)
 class DiscGrid:
-    """The structured grid of one frame, in the disc's and the aperture's coordinates.
+    """The structured grid of every frame, in the disc's and the aperture's coordinates.
 
     Attributes
     ----------
@@ -184,6 +185,7 @@ class DiscGrid:
 
     @property
     def rays_per_frame(self) -> int:
+        """Aperture nodes x chord nodes x step boundaries."""
         return self.a.size * self.v.size
 
     @property
