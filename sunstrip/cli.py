@@ -128,7 +128,9 @@ def _progress(transient: bool = False) -> Progress:
 def render(
     config: Annotated[str, typer.Argument(help="scene TOML file or preset name (feng1987)")],
     out: Annotated[Path, typer.Option("--out", help="run directory to write")],
-    spp: Annotated[int | None, typer.Option(help="samples per pixel (paths/frame / pixels)")]
+    spp: Annotated[int | None, typer.Option(
+        help="Monte Carlo paths per frame / pixels: the stray light, and the image with "
+             "render.integrator = stochastic (the default image has no samples)")]
     = None,
     angles_deg: Annotated[str | None, typer.Option(
         "--angles-deg", help="stage sweep START:STOP:COUNT in degrees")] = None,

@@ -89,7 +89,8 @@ def _tolerances(r) -> list:
                   _f(t.nonlinear_arcsec)) for t in r.tolerances)
     return [Heading("Misalignment sensitivity"),
             Paragraph("Each assembly error rendered at -step and +step with the same seed "
-                      "(the render noise cancels); the centroid's shift per unit, and what "
+                      "(with Monte Carlo frames the render noise cancels; the default frames have "
+                      "none); the centroid's shift per unit, and what "
                       "stays of the +step shift after a straight line in the angle (offset "
                       "and scale, which a recalibration absorbs) is removed. An image that "
                       "moves also moves along the threshold's S-curve; that is in the "

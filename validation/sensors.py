@@ -109,8 +109,8 @@ READINGS = (
     ("PRNU 10 % as rms", {"detector.prnu_reading": "sigma"}, DEFAULT),
     ("PRNU 10 % as peak to peak", {"detector.prnu_reading": "peak_to_peak"}, DEFAULT),
     ("threshold 5 % of the median peak (the paper gives none)", {}, 0.05),
-    ("no temporal noise (PRNU, S-curve, render noise)", NOISE_FREE, DEFAULT),
-    ("no temporal noise, uniform pixels (S-curve, render noise)",
+    ("no temporal noise (PRNU, S-curve)", NOISE_FREE, DEFAULT),
+    ("no temporal noise, uniform pixels (S-curve)",
      NOISE_FREE | {"detector.prnu_fraction": 0.0, "detector.dark_nonuniformity_sigma": 0.0},
      DEFAULT),
 )

@@ -302,7 +302,7 @@ def _table(m: dict, px: float, r: Results) -> list[dict]:
              m["calibrated_max_error_untruncated_arcsec"]),
         _row(f"max error after calibration, within +-{CENTRAL_DEG} deg (arcsec)",
              "max_error", m["calibrated_max_error_central_arcsec"]),
-        _row("max error without temporal noise, whole field (arcsec: S-curve, PRNU, render)",
+        _row("max error without temporal noise, whole field (arcsec: S-curve, PRNU)",
              "max_error", m["noise_free_max_error_arcsec"]),
         _row("max error after calibration, whole field, the paper's centroid alone (arcsec)",
              "max_error", m["paper_algorithm"]["calibrated_max_error_arcsec"]),
