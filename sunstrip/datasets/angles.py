@@ -16,6 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sunstrip.datasets.files import (
+    DatasetError,
     fsync_directory,
     remove_path,
     remove_stale_temps,
@@ -55,14 +56,21 @@ class AngleTable:
         self.csv_path = Path(csv_path)
         self.parquet_path = parquet_path(self.csv_path)
         self.names = names
+        if not self.csv_path.parent.is_dir():
+            raise DatasetError(f"{self.csv_path}: its directory {self.csv_path.parent} does "
+                               "not exist")
         for target in (self.csv_path, self.parquet_path):
             remove_stale_temps(target.parent, target.name)
         self._tmp_csv, self._tmp_parquet = temp_path(self.csv_path), temp_path(self.parquet_path)
         types = [pa.int64() if n in INTEGER_COLUMNS else pa.float64() for n in names]
         schema = pa.schema(list(zip(names, types, strict=True)),
                            metadata=describe(metadata))
-        self._csv = open(self._tmp_csv, "x", encoding="utf-8", newline="")
-        self._parquet = pq.ParquetWriter(self._tmp_parquet, schema)
+        try:
+            self._csv = open(self._tmp_csv, "x", encoding="utf-8", newline="")
+            self._parquet = pq.ParquetWriter(self._tmp_parquet, schema)
+        except OSError as exc:
+            remove_path(self._tmp_csv)
+            raise DatasetError(f"{self.csv_path}: {exc.strerror or exc}") from exc
         self._csv.write(",".join(names) + "\n")
 
     def write(self, columns: dict[str, np.ndarray]) -> None:
@@ -89,6 +97,8 @@ class AngleTable:
                 os.replace(self._tmp_parquet, self.parquet_path)
                 os.replace(self._tmp_csv, self.csv_path)
                 fsync_directory(self.csv_path.parent)
+        except OSError as exc:  # a full disk, say: name the table, not its temporaries
+            raise DatasetError(f"{self.csv_path}: {exc.strerror or exc}") from exc
         finally:
             self._csv.close()
             remove_path(self._tmp_csv)

@@ -133,6 +133,8 @@ def _atomic_file(path: str | os.PathLike[str], mode: str, **kwargs):
     """A hidden temp file beside ``path``, flushed, fsynced and renamed onto it when the
     block ends normally; removed (the target untouched) when it raises."""
     target = Path(path)
+    if not target.parent.is_dir():
+        raise DatasetError(f"{target}: its directory {target.parent} does not exist")
     remove_stale_temps(target.parent, target.name)
     tmp = temp_path(target)
     try:
@@ -141,6 +143,10 @@ def _atomic_file(path: str | os.PathLike[str], mode: str, **kwargs):
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
+    except OSError as exc:
+        remove_path(tmp)
+        # name the file the user asked for, not the hidden temporary
+        raise DatasetError(f"{target}: {exc.strerror or one_line(exc)}") from exc
     except BaseException:
         remove_path(tmp)
         raise

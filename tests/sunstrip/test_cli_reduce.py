@@ -216,3 +216,19 @@ def test_calibrate_and_reduce_give_the_reports_numbers_on_the_same_data(tmp_path
     np.testing.assert_allclose(cli_err, report_err, rtol=0, atol=2e-6)   # the CSV's 6 digits
     assert f"{exp.max_error():.3f}\" max" in " ".join(result.output.split())
     assert exp.truncated.any() and np.isfinite(report_err[exp.truncated.ravel()]).all()
+
+
+def test_a_full_disk_names_the_file_asked_for(run, tmp_path, monkeypatch):
+    import errno
+    import os
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    cal = tmp_path / "cal.json"
+    result = runner.invoke(app, ["calibrate", str(run), "--out", str(cal)])
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
+    text = " ".join(result.output.split())
+    assert f"{cal}: No space left on device" in text and ".tmp" not in text
+    assert not cal.exists() and not list(tmp_path.glob(".cal.json*"))

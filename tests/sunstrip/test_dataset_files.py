@@ -34,8 +34,9 @@ def test_atomic_write_bytes_failure_leaves_target_untouched(tmp_path, monkeypatc
         raise OSError("simulated rename failure")
 
     monkeypatch.setattr(os, "replace", failing_replace)
-    with pytest.raises(OSError, match="simulated"):
+    with pytest.raises(DatasetError, match="simulated") as err:
         atomic_write_bytes(path, b"new content")
+    assert str(err.value).startswith(f"{path}: ") and ".tmp" not in str(err.value)
     assert path.read_bytes() == b"old content" and _names(tmp_path) == ["blob.bin"]
 
 
