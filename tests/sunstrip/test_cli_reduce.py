@@ -218,9 +218,13 @@ def test_calibrate_and_reduce_give_the_reports_numbers_on_the_same_data(tmp_path
     assert exp.truncated.any() and np.isfinite(report_err[exp.truncated.ravel()]).all()
 
 
-def test_a_full_disk_names_the_file_asked_for(run, tmp_path, monkeypatch):
+def test_a_full_disk_names_the_file_asked_for(tmp_path, monkeypatch):
     import errno
     import os
+
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["render", "feng1987", "--out", str(run), "--spp", "4",
+                               "--angles-deg", "-1.0:1.0:121"]).exit_code == 0
 
     def full(fd):
         raise OSError(errno.ENOSPC, "No space left on device")
