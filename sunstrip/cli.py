@@ -281,10 +281,18 @@ def _field(field: str) -> str:
 ESTIMATOR_HELP = "one of: " + ", ".join(NAMES)
 #: A trade study larger than this needs --yes.
 LARGE_STUDY = 10_000
-FIELD_HELP = ("whole: every strip, truncated images included (a table per regime); "
-              "untruncated: whole images only")
-THRESHOLD_HELP = ("threshold v_g as a fraction of the calibration sweep's median peak above "
-                  "bias, fixed (default 0.1)")
+
+
+#: Options calibrate and reduce share.
+ThresholdFractionOption = Annotated[float | None, typer.Option(
+    "--threshold-fraction", help="threshold v_g as a fraction of the calibration sweep's "
+    "median peak above bias, fixed (default 0.1)")]
+ThresholdOption = Annotated[float | None, typer.Option(
+    "--threshold", help="fixed threshold v_g (DN above bias)")]
+ChannelOption = Annotated[str, typer.Option("--channel", help="x, or y of a two-axis dataset")]
+FieldOption = Annotated[str, typer.Option(
+    "--field", help="whole: every strip, truncated images included (a table per regime); "
+    "untruncated: whole images only")]
 
 
 @app.command()
@@ -293,14 +301,13 @@ def calibrate(
     run_dir: Annotated[Path, typer.Argument(help="a run directory (its sweep calibrates)")],
     out: Annotated[Path, typer.Option("--out", help="calibration JSON to write")],
     estimator: Annotated[str, typer.Option(help=ESTIMATOR_HELP)] = "centroid",
-    threshold_fraction: Annotated[float | None, typer.Option(help=THRESHOLD_HELP)] = None,
-    threshold: Annotated[float | None, typer.Option(
-        help="fixed threshold v_g (DN above bias)")] = None,
+    threshold_fraction: ThresholdFractionOption = None,
+    threshold: ThresholdOption = None,
     kind: Annotated[str, typer.Option(help="piecewise_linear or spline")] = "piecewise_linear",
     segment_arcmin: Annotated[float, typer.Option(
         help="segment length in stage angle (arcmin); half of it where truncated")] = 5.0,
-    channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
-    field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
+    channel: ChannelOption = "x",
+    field: FieldOption = "whole",
     test: Annotated[Path | None, typer.Option(
         help="an independent sweep (another run directory) to score the calibration on")]
     = None,
@@ -341,11 +348,10 @@ def reduce(
         help="calibration JSON (it fixes the estimator; default: the lens model)")] = None,
     estimator: Annotated[str | None, typer.Option(
         help=f"{ESTIMATOR_HELP} (without --cal; default centroid)")] = None,
-    threshold_fraction: Annotated[float | None, typer.Option(help=THRESHOLD_HELP)] = None,
-    threshold: Annotated[float | None, typer.Option(
-        help="fixed threshold v_g (DN above bias)")] = None,
-    channel: Annotated[str, typer.Option(help="x, or y of a two-axis dataset")] = "x",
-    field: Annotated[str, typer.Option(help=FIELD_HELP)] = "whole",
+    threshold_fraction: ThresholdFractionOption = None,
+    threshold: ThresholdOption = None,
+    channel: ChannelOption = "x",
+    field: FieldOption = "whole",
 ):
     """Reduce every strip of RUN_DIR to an angle: OUT.csv and OUT.parquet (truth, measured,
     error, flag)."""
