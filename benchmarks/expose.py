@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from child_rss import PEAK_RSS
 
 from detector.model import conversion
 from detector.noise import FRAME_BLOCK, expose_block, standard_normal
@@ -48,19 +49,7 @@ from sunstrip.datasets import EXPOSED, Dataset
 from sunstrip.datasets.exposure import DN_CODEC, DN_CODECS, store_bytes
 from sunstrip.render_job import render_manifest
 
-CHILD = """
-import json, resource, sys, time
-from pathlib import Path
-def peak_rss(usage):
-    # this process's peak RSS (bytes): VmHWM, which exec resets (on Linux ru_maxrss keeps
-    # the spawning process's); ru_maxrss where there is no /proc
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return usage.ru_maxrss * 1024
+CHILD = PEAK_RSS + """
 import sunstrip.datasets.exposure
 from sunstrip.expose_job import run_expose
 out, k, codec = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]

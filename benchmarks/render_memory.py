@@ -22,23 +22,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+from child_rss import PEAK_RSS
+
 ROOT = Path(__file__).resolve().parents[1]
 BEFORE = "6178aa2"
 """The last commit of the hand-written EXR container (main before issue 12)."""
 
-CHILD = """
-import json, resource, sys, time
-from pathlib import Path
-def peak_rss(usage):
-    # this process's peak RSS (bytes): VmHWM, which exec resets (on Linux ru_maxrss keeps
-    # the spawning process's); ru_maxrss where there is no /proc
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return usage.ru_maxrss * 1024
+CHILD = PEAK_RSS + """
 from scenes.load import load_scene, replace
 from sunstrip.render_job import run_render
 n, out = int(sys.argv[1]), Path(sys.argv[2])
