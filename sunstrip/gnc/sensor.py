@@ -1,0 +1,250 @@
+"""The error model flown: Sun unit vectors in the body frame to measured angles and flags.
+
+Pure numpy and vectorised; randomness only from the generator the caller passes.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from centroid.estimators import NO_SUN
+from scenes.units import ARCSEC
+from sunstrip.gnc.model import ErrorModel, load_model
+
+#: Flag bits of a measurement beyond the strip flags (1 no Sun, 2 truncated, 4 saturated,
+#: 8 non-finite): the true angles lie outside the model's tables (nothing is known there),
+#: and the axis is not measured (the y axis of a one-axis sensor).
+OUTSIDE_TABLE = 16
+NOT_MEASURED = 32
+AXES = ("x", "y")
+
+
+def elementary_dcm(axis: int, angle_rad: float) -> np.ndarray:
+    """The frame rotation about axis 1, 2 or 3 by ``angle_rad`` (v_new = R v_old)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis - 1]
+    r = np.eye(3)
+    r[i, i] = r[j, j] = c
+    r[i, j], r[j, i] = s, -s
+    return r
+
+
+def dcm_from_euler(angles_deg, seq: int) -> np.ndarray:
+    """42's A2C: C = R_k3(t3) R_k2(t2) R_k1(t1) for the sequence k1 k2 k3 (e.g. 123)."""
+    digits = [int(c) for c in str(seq)]
+    if not 1 <= len(digits) <= 3 or not set(digits) <= {1, 2, 3} or any(
+            a == b for a, b in itertools.pairwise(digits)):
+        raise ValueError(f"euler_seq: {seq} is not an Euler sequence of axes 1, 2, 3")
+    c = np.eye(3)
+    for axis, angle in zip(digits, np.deg2rad(np.asarray(angles_deg, np.float64)),
+                           strict=False):
+        c = elementary_dcm(axis, angle) @ c
+    return c
+
+
+def check_rotation(dcm, name: str = "mounting") -> np.ndarray:
+    """A 3 x 3 proper rotation matrix, or ValueError naming ``name``."""
+    c = np.asarray(getattr(dcm, "as_matrix", lambda: dcm)(), np.float64)
+    if c.shape != (3, 3) or not np.allclose(c @ c.T, np.eye(3), atol=1e-9) \
+            or np.linalg.det(c) < 0:
+        raise ValueError(f"{name}: not a 3 x 3 proper rotation matrix")
+    return c
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Measured angles of N Sun vectors: columns x and y.
+
+    Attributes
+    ----------
+    angle_rad : (N, 2) measured angles; NaN where not valid
+    true_angle_rad : (N, 2) the true angles in S (atan2(s_x, s_z), atan2(s_y, s_z))
+    flags : (N, 2) uint8 bits (strip flags, :data:`OUTSIDE_TABLE`, :data:`NOT_MEASURED`)
+    valid : (N, 2) an angle is given
+    """
+
+    angle_rad: np.ndarray
+    true_angle_rad: np.ndarray
+    flags: np.ndarray
+    valid: np.ndarray
+
+
+def _nearest(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
+    i = np.clip(np.searchsorted(nodes, x), 1, max(len(nodes) - 1, 1))
+    if len(nodes) == 1:
+        return np.zeros(x.shape, np.int64)
+    return np.where(np.abs(x - nodes[i - 1]) <= np.abs(nodes[i] - x), i - 1, i)
+
+
+def _bracket(nodes: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower index and weight of the upper node (clamped at the ends)."""
+    if len(nodes) == 1:
+        return np.zeros(x.shape, np.int64), np.zeros(x.shape)
+    i = np.clip(np.searchsorted(nodes, x) - 1, 0, len(nodes) - 2)
+    t = np.clip((x - nodes[i]) / (nodes[i + 1] - nodes[i]), 0.0, 1.0)
+    return i, t
+
+
+def _half_steps(nodes: np.ndarray) -> tuple[float, float]:
+    if len(nodes) == 1:
+        return 0.0, 0.0
+    return (nodes[1] - nodes[0]) / 2, (nodes[-1] - nodes[-2]) / 2
+
+
+class SunSensorModel:
+    """A sun sensor as its error model gives it.
+
+    Parameters
+    ----------
+    model : path of an error model file, or a parsed :class:`ErrorModel`
+    mounting : C (3 x 3, s_S = C s_B) or an object with ``as_matrix()`` (a SciPy
+        ``Rotation``); default the model's mounting
+    """
+
+    def __init__(self, model: str | Path | ErrorModel, mounting=None):
+        m = model if isinstance(model, ErrorModel) else load_model(model)
+        self.model = m
+        self.dcm_sensor_from_body = check_rotation(
+            m.mounting.dcm_sensor_from_body if mounting is None else mounting)
+        g = m.grid
+        self._ax = np.deg2rad(np.asarray(g.angle_x_deg))
+        self._ay = np.deg2rad(np.asarray(g.angle_y_deg))
+        self._au = np.asarray(g.distance_au)
+        self._tables = {}
+        for name, axis in m.axes.items():
+            bias = np.asarray(axis.bias_arcsec, dtype=np.float64) * ARCSEC  # None -> NaN
+            sigma = np.asarray(axis.sigma.sigma_arcsec, dtype=np.float64) * ARCSEC
+            self._tables[name] = (bias, np.asarray(axis.flags, np.uint8),
+                                  np.deg2rad(np.asarray(axis.sigma.edges_deg)), sigma,
+                                  axis.quantisation_arcsec * ARCSEC)
+        cross = m.cross_field_deg
+        self._cross = None if cross is None else np.deg2rad(np.asarray(cross))
+
+    @property
+    def axes_measured(self) -> tuple[str, ...]:
+        return tuple(self.model.axes_measured)
+
+    def true_angles(self, sun_unit_vectors_body) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) true angles in S and (N,) the boresight component s_z."""
+        s_b = np.atleast_2d(np.asarray(sun_unit_vectors_body, np.float64))
+        if s_b.shape[-1] != 3 or s_b.ndim != 2:
+            raise ValueError(f"sun_unit_vectors_body: shape {s_b.shape}, not (N, 3)")
+        s = s_b @ self.dcm_sensor_from_body.T
+        return np.stack([np.arctan2(s[:, 0], s[:, 2]), np.arctan2(s[:, 1], s[:, 2])],
+                        axis=1), s[:, 2]
+
+    def _inside(self, ax: np.ndarray, ay: np.ndarray) -> np.ndarray:
+        lo, hi = _half_steps(self._ax)
+        inside = (ax >= self._ax[0] - lo) & (ax <= self._ax[-1] + hi)
+        if self._cross is not None:
+            return inside & (ay >= self._cross[0]) & (ay <= self._cross[1])
+        lo, hi = _half_steps(self._ay)
+        return inside & (ay >= self._ay[0] - lo) & (ay <= self._ay[-1] + hi)
+
+    def _bias(self, bias: np.ndarray, d: np.ndarray, ax: np.ndarray, ay: np.ndarray,
+              nearest: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """Bilinear in the angles, linear in distance; the nearest node's value where a
+        corner with weight is not valid."""
+        i, tx = _bracket(self._ax, ax)
+        j, ty = _bracket(self._ay, ay) if self._cross is None else (
+            np.zeros(ax.shape, np.int64), np.zeros(ax.shape))
+        k, td = _bracket(self._au, d)
+        total = np.zeros(ax.shape)
+        weight_sum = np.zeros(ax.shape)
+        for dk, wd in ((0, 1 - td), (1, td)):
+            for dj, wy in ((0, 1 - ty), (1, ty)):
+                for di, wx in ((0, 1 - tx), (1, tx)):
+                    w = wd * wy * wx
+                    v = bias[np.minimum(k + dk, len(self._au) - 1),
+                             np.minimum(j + dj, len(self._ay) - 1),
+                             np.minimum(i + di, len(self._ax) - 1)]
+                    bad = (w > 0) & ~np.isfinite(v)
+                    total += np.where(bad | (w == 0), 0.0, w * np.nan_to_num(v))
+                    weight_sum += np.where(bad, np.inf, w)
+        fallback = bias[nearest]
+        ok = np.isfinite(weight_sum)
+        return np.where(ok, total / np.where(ok, weight_sum, 1.0), fallback)
+
+    def measure(self, sun_unit_vectors_body, rng: np.random.Generator,
+                distance_au=None) -> Measurement:
+        """Measured angles and flags for each Sun unit vector (body frame), shape (N, 3).
+
+        Parameters
+        ----------
+        sun_unit_vectors_body : (N, 3) the Sun's direction in the body frame
+        rng : the generator of the random errors; N x 2 standard normals are drawn per
+            call whatever the validity, so the stream does not depend on the geometry
+        distance_au : scalar or (N,) solar distance (default the model's reference)
+
+        Notes
+        -----
+        For an axis with true angle a (S frame, from both true angles and the distance):
+        measured = Q(a + b(a_x, a_y, d) + sigma(a, d) z), z ~ N(0, 1), b the bias table
+        interpolated (bilinear in the angles, linear in distance), sigma the binned
+        sigma (linear in distance), Q rounding to the quantisation step (if any). The
+        flags are the nearest node's; an angle is given where that node is valid, the
+        true angles lie inside the tables and s_z > 0.
+        """
+        true, s_z = self.true_angles(sun_unit_vectors_body)
+        n = len(true)
+        z = rng.standard_normal((n, 2))
+        d = np.broadcast_to(np.asarray(
+            self.model.reference_distance_au if distance_au is None else distance_au,
+            np.float64), (n,))
+        ax, ay = true[:, 0], true[:, 1]
+        near = (_nearest(self._au, d), np.zeros(n, np.int64) if self._cross is not None
+                else _nearest(self._ay, ay), _nearest(self._ax, ax))
+        inside = self._inside(ax, ay) & (s_z > 0)
+        angle = np.full((n, 2), np.nan)
+        flags = np.full((n, 2), NOT_MEASURED, np.uint8)
+        valid = np.zeros((n, 2), bool)
+        for col, name in enumerate(AXES):
+            if name not in self._tables:
+                continue
+            bias, node_flags, edges, sigma, q = self._tables[name]
+            b = self._bias(bias, d, ax, ay, near)
+            k, td = _bracket(self._au, d)
+            m = sigma.shape[1]
+            idx = np.clip(np.searchsorted(edges, true[:, col], side="right") - 1, 0, m - 1)
+            sig = (1 - td) * sigma[k, idx] + td * sigma[np.minimum(k + 1, len(self._au) - 1),
+                                                       idx]
+            value = true[:, col] + b + sig * z[:, col]
+            if q > 0:
+                value = q * np.round(value / q)
+            f = np.where(inside, node_flags[near], OUTSIDE_TABLE).astype(np.uint8)
+            f = np.where(s_z > 0, f, np.uint8(NO_SUN))
+            ok = inside & np.isfinite(bias[near]) & np.isfinite(value)
+            angle[:, col] = np.where(ok, value, np.nan)
+            flags[:, col], valid[:, col] = f, ok
+        return Measurement(angle, true, flags, valid)
+
+
+class OutputStage:
+    """The tracker's output: ``latency_frames`` frames late, through its first-order
+    filter (gain ``alpha``), restarted at every invalid sample. One call per frame."""
+
+    def __init__(self, latency_frames: int, alpha: float):
+        self.alpha = float(alpha)
+        self._queue: deque = deque(maxlen=latency_frames + 1)
+        self._y = np.full(2, np.nan)
+
+    def push(self, angle_rad: np.ndarray, valid: np.ndarray,
+             flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Give this frame's measurement; return the output of this frame (angle, valid,
+        flags): the measurement ``latency_frames`` earlier, filtered (nothing valid until
+        then)."""
+        self._queue.append((np.asarray(angle_rad, np.float64), np.asarray(valid, bool),
+                            np.asarray(flags, np.uint8)))
+        if len(self._queue) < self._queue.maxlen:
+            return np.full(2, np.nan), np.zeros(2, bool), np.full(2, NO_SUN, np.uint8)
+        x, ok, f = self._queue[0]
+        restart = ~ok | ~np.isfinite(self._y)
+        self._y = np.where(ok, np.where(restart, x, self._y + self.alpha * (x - self._y)),
+                           np.nan)
+        return self._y.copy(), ok, f
+
