@@ -310,6 +310,72 @@ def reduce(
                                        else "n/a (one realization)"), highlight=False)
 
 
+def _mounting(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+        if len(values) != 3 or not all(abs(v) < 1e4 for v in values):
+            raise ValueError
+    except ValueError:
+        raise UsageError(f"--mounting-deg: {text!r} is not three angles A1,A2,A3 in "
+                         "degrees") from None
+    return values
+
+
+@app.command("error-model")
+@_guarded
+def error_model(
+    source: Annotated[Path, typer.Argument(help="an exposed run directory, a reproduce "
+                                           "output directory, or a model JSON (--format 42)")],
+    out: Annotated[Path, typer.Option("--out", help="model JSON (or 42 FSS block) to write")],
+    cal: Annotated[list[Path] | None, typer.Option(
+        help="calibration JSON, one per channel (a reproduce output: default its preset's "
+        "fit)")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="json, or 42: NASA 42's fine sun "
+                                     "sensor block (and OUT's .notes.txt)")] = "json",
+    sigma_bin_deg: Annotated[float, typer.Option(help="width of the sigma bins")] = 0.2,
+    quantisation_arcsec: Annotated[float, typer.Option(
+        help="LSB of the output angle (0: not quantised)")] = 0.0,
+    frame_period_ms: Annotated[float | None, typer.Option(
+        help="one exposure per frame (default: the exposure time)")] = None,
+    latency_frames: Annotated[int, typer.Option(help="frames from exposure to output")] = 1,
+    filter_alpha: Annotated[float, typer.Option(help="the tracker's output filter gain "
+                                                "(1: none)")] = 1.0,
+    mounting_deg: Annotated[str, typer.Option(help="body to sensor: A1,A2,A3 (deg), 42's "
+                                              "convention")] = "0,0,0",
+    mounting_seq: Annotated[int, typer.Option(help="Euler sequence of --mounting-deg")] = 123,
+    cross_field_deg: Annotated[float | None, typer.Option(
+        help="one axis: |cross angle| up to which the table holds (default: the half "
+        "field)")] = None,
+    realizations: Annotated[int | None, typer.Option(
+        help="a reproduce output's realizations (default: its plan's)")] = None,
+):
+    """An error model of the sensor for attitude simulators (Basilisk, NASA 42)."""
+    from sunstrip.error_model_job import ModelOptions, run_error_model
+
+    try:
+        options = ModelOptions(sigma_bin_deg=sigma_bin_deg,
+                               quantisation_arcsec=quantisation_arcsec,
+                               frame_period_ms=frame_period_ms, latency_frames=latency_frames,
+                               filter_alpha=filter_alpha,
+                               mounting_euler_deg=_mounting(mounting_deg),
+                               mounting_seq=mounting_seq, cross_half_field_deg=cross_field_deg,
+                               realizations=realizations)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    model, notes = run_error_model(source, list(cal or []), out, fmt=fmt, options=options)
+    axes = ", ".join(
+        f"{name}: field {a['field_deg'][0]:.3f}..{a['field_deg'][1]:.3f} deg, sigma "
+        f"{a['noise_equivalent_angle_arcsec']:.3f}\"" for name, a in model["axes"].items())
+    written = f"{out} and {out.with_suffix('.notes.txt')}" if fmt == "42" else str(out)
+    console.print(f"wrote {written}: {model['provenance']['source']} "
+                  f"{model['provenance']['scene']}, {axes}, "
+                  f"{len(model['grid']['distance_au'])} solar distance(s)", highlight=False)
+    if notes:
+        console.print("what 42 cannot represent:", highlight=False)
+    for note in notes:
+        console.print(f"- {note}", highlight=False, markup=False)
+
+
 @app.command()
 @_guarded
 def reproduce(
