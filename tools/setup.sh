@@ -25,4 +25,14 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -e '.[test]'
+# The [gnc] extra (Basilisk, for sunstrip.gnc.basilisk and its test) only where its wheel
+# exists for this Python and platform; without it that test skips and says why.
+if "$VENV/bin/python" -m pip install -q -e '.[gnc]' >/dev/null 2>&1; then
+  echo "setup: [gnc] extra installed (Basilisk $("$VENV/bin/python" -c \
+    'from importlib.metadata import version; print(version("bsk"))'))"
+else
+  echo "setup: [gnc] extra not installed: pip found no bsk wheel for $("$VENV/bin/python" \
+    -c 'import platform; print(platform.python_version(), platform.machine())'); the" \
+    "Basilisk test will skip"
+fi
 echo "setup: ready ($("$VENV/bin/python" --version), $VENV)"
