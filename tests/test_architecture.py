@@ -123,3 +123,29 @@ def test_only_the_datasets_package_stores_run_directories():
         "sunstrip", "scenes", "render", "detector", "centroid", "validation")
         if _imports(p) & STORAGE}
     assert users and all(u.startswith("sunstrip/datasets/") for u in users), users
+
+
+def _modules_imported(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    return names | {a.name for n in ast.walk(tree) if isinstance(n, ast.Import)
+                    for a in n.names}
+
+
+@pytest.mark.parametrize("path", _modules("sunstrip/gnc"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_gnc_package_sits_below_the_jobs(path):
+    upper = {m for m in _modules_imported(path) if m.startswith("sunstrip.")
+             and not m.startswith(("sunstrip.gnc", "sunstrip.datasets"))}
+    assert not upper, f"imports jobs or the CLI: {upper}"
+    assert not _imports(path) & (MITSUBA | {"render", "typer", "rich"} | STORAGE)
+
+
+def test_only_the_basilisk_module_imports_basilisk():
+    users = {p.relative_to(ROOT).as_posix() for p in _modules(
+        "sunstrip", "scenes", "render", "detector", "centroid", "validation")
+        if "Basilisk" in _imports(p)}
+    assert users == {"sunstrip/gnc/basilisk.py"}
+    # and nothing loads it at import time: only a caller that flies Basilisk does
+    loaders = {p.relative_to(ROOT).as_posix() for p in _modules("sunstrip")
+               if "sunstrip.gnc.basilisk" in _modules_imported(p)}
+    assert not loaders, loaders

@@ -74,6 +74,24 @@ class Measurement:
     valid: np.ndarray
 
 
+@dataclass(frozen=True)
+class Expected:
+    """What the model expects of N Sun vectors, before noise: columns x and y.
+
+    Attributes
+    ----------
+    true_angle_rad : (N, 2) the true angles in S
+    bias_rad, sigma_rad : (N, 2) the bias and the random sigma there (NaN: no table)
+    flags, valid : as in :class:`Measurement`
+    """
+
+    true_angle_rad: np.ndarray
+    bias_rad: np.ndarray
+    sigma_rad: np.ndarray
+    flags: np.ndarray
+    valid: np.ndarray
+
+
 def _nearest(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(nodes, x), 1, max(len(nodes) - 1, 1))
     if len(nodes) == 1:
@@ -170,6 +188,44 @@ class SunSensorModel:
         ok = np.isfinite(weight_sum)
         return np.where(ok, total / np.where(ok, weight_sum, 1.0), fallback)
 
+    def expected(self, sun_unit_vectors_body, distance_au=None) -> Expected:
+        """The model's bias and sigma for each Sun unit vector (body frame), no noise.
+
+        Notes
+        -----
+        For an axis with true angle a (S frame), b is the bias table interpolated
+        (bilinear in the two true angles, linear in distance; the nearest node's value
+        where a corner with weight is not valid) and sigma the binned sigma of a's bin
+        (linear in distance). The flags are the nearest node's; an angle is given where
+        that node is valid, the true angles lie inside the tables and s_z > 0.
+        """
+        true, s_z = self.true_angles(sun_unit_vectors_body)
+        n = len(true)
+        d = np.broadcast_to(np.asarray(
+            self.model.reference_distance_au if distance_au is None else distance_au,
+            np.float64), (n,))
+        ax, ay = true[:, 0], true[:, 1]
+        near = (_nearest(self._au, d), np.zeros(n, np.int64) if self._cross is not None
+                else _nearest(self._ay, ay), _nearest(self._ax, ax))
+        inside = self._inside(ax, ay) & (s_z > 0)
+        bias, sigma = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+        flags = np.full((n, 2), NOT_MEASURED, np.uint8)
+        valid = np.zeros((n, 2), bool)
+        k, td = _bracket(self._au, d)
+        k1 = np.minimum(k + 1, len(self._au) - 1)
+        for col, name in enumerate(AXES):
+            if name not in self._tables:
+                continue
+            table, node_flags, edges, sig, _ = self._tables[name]
+            bias[:, col] = self._bias(table, d, ax, ay, near)
+            idx = np.clip(np.searchsorted(edges, true[:, col], side="right") - 1, 0,
+                          sig.shape[1] - 1)
+            sigma[:, col] = (1 - td) * sig[k, idx] + td * sig[k1, idx]
+            f = np.where(inside, node_flags[near], OUTSIDE_TABLE).astype(np.uint8)
+            flags[:, col] = np.where(s_z > 0, f, np.uint8(NO_SUN))
+            valid[:, col] = inside & np.isfinite(table[near])
+        return Expected(true, bias, sigma, flags, valid)
+
     def measure(self, sun_unit_vectors_body, rng: np.random.Generator,
                 distance_au=None) -> Measurement:
         """Measured angles and flags for each Sun unit vector (body frame), shape (N, 3).
@@ -183,45 +239,18 @@ class SunSensorModel:
 
         Notes
         -----
-        For an axis with true angle a (S frame, from both true angles and the distance):
-        measured = Q(a + b(a_x, a_y, d) + sigma(a, d) z), z ~ N(0, 1), b the bias table
-        interpolated (bilinear in the angles, linear in distance), sigma the binned
-        sigma (linear in distance), Q rounding to the quantisation step (if any). The
-        flags are the nearest node's; an angle is given where that node is valid, the
-        true angles lie inside the tables and s_z > 0.
+        measured = Q(a + b + sigma z), z ~ N(0, 1), with a, b, sigma, the flags and the
+        validity of :meth:`expected`, Q the rounding to the quantisation step (if any).
         """
-        true, s_z = self.true_angles(sun_unit_vectors_body)
-        n = len(true)
-        z = rng.standard_normal((n, 2))
-        d = np.broadcast_to(np.asarray(
-            self.model.reference_distance_au if distance_au is None else distance_au,
-            np.float64), (n,))
-        ax, ay = true[:, 0], true[:, 1]
-        near = (_nearest(self._au, d), np.zeros(n, np.int64) if self._cross is not None
-                else _nearest(self._ay, ay), _nearest(self._ax, ax))
-        inside = self._inside(ax, ay) & (s_z > 0)
-        angle = np.full((n, 2), np.nan)
-        flags = np.full((n, 2), NOT_MEASURED, np.uint8)
-        valid = np.zeros((n, 2), bool)
+        e = self.expected(sun_unit_vectors_body, distance_au)
+        z = rng.standard_normal((len(e.true_angle_rad), 2))
+        value = e.true_angle_rad + e.bias_rad + e.sigma_rad * z
         for col, name in enumerate(AXES):
-            if name not in self._tables:
-                continue
-            bias, node_flags, edges, sigma, q = self._tables[name]
-            b = self._bias(bias, d, ax, ay, near)
-            k, td = _bracket(self._au, d)
-            m = sigma.shape[1]
-            idx = np.clip(np.searchsorted(edges, true[:, col], side="right") - 1, 0, m - 1)
-            sig = (1 - td) * sigma[k, idx] + td * sigma[np.minimum(k + 1, len(self._au) - 1),
-                                                       idx]
-            value = true[:, col] + b + sig * z[:, col]
+            q = self._tables[name][4] if name in self._tables else 0.0
             if q > 0:
-                value = q * np.round(value / q)
-            f = np.where(inside, node_flags[near], OUTSIDE_TABLE).astype(np.uint8)
-            f = np.where(s_z > 0, f, np.uint8(NO_SUN))
-            ok = inside & np.isfinite(bias[near]) & np.isfinite(value)
-            angle[:, col] = np.where(ok, value, np.nan)
-            flags[:, col], valid[:, col] = f, ok
-        return Measurement(angle, true, flags, valid)
+                value[:, col] = q * np.round(value[:, col] / q)
+        valid = e.valid & np.isfinite(value)
+        return Measurement(np.where(valid, value, np.nan), e.true_angle_rad, e.flags, valid)
 
 
 class OutputStage:
