@@ -351,14 +351,22 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
     if fmt not in FORMATS:
         raise DatasetError(f"--format: {fmt!r} is not json or 42")
     options = options or ModelOptions()
+    reproduce = src.is_dir() and (src / "summary.json").exists() \
+        and not (src / "manifest.json").exists()
+    if options.realizations is not None and not reproduce:
+        raise DatasetError(f"--realizations: only for a reproduce output ({src} is not one: "
+                           "a dataset's realizations are its exposure's)")
     if src.is_file():
-        if fmt != "42":
-            raise DatasetError(f"{src}: a model file; give --format 42 to convert it")
+        if fmt != "42" or cal_paths:
+            raise DatasetError(f"{src}: a model file; convert it with --format 42 alone")
         model = load_model(src).to_dict()
-    elif (src / "manifest.json").exists() or not (src / "summary.json").exists():
-        model = assemble(dataset_sweeps(src, cal_paths, out), options)
-    else:
+    elif reproduce:
+        cache = (src / "cache").resolve()
+        if cache in Path(out).resolve().parents:
+            raise DatasetError(f"--out: {out} is inside the reproduce cache; write it elsewhere")
         model = assemble(reproduce_sweeps(src, cal_paths, options.realizations), options)
+    else:
+        model = assemble(dataset_sweeps(src, cal_paths, out), options)
     if Path(out).resolve() in [Path(p).resolve() for p in cal_paths]:
         raise DatasetError(f"--out: {out} is a calibration it reads")
     notes = []

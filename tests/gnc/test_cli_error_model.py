@@ -148,6 +148,9 @@ def test_the_model_validates_against_its_schema(made):
     (["error-model", "{tmp}/nothing", "--out", "{tmp}/m.json"], "manifest.json"),
     (["error-model", "{tmp}/bad.json", "--out", "{tmp}/m.json", "--format", "42"],
      "bad.json"),
+    (["error-model", "{run}", "--out", "{tmp}/m.json", "--cal", "{d}/cal.json",
+      "--realizations", "3"], "--realizations"),
+    (["error-model", "{d}/model.json", "--out", "{tmp}/m.json"], "--format 42"),
 ])
 def test_bad_input_is_one_line(made, tmp_path, args, needle):
     (tmp_path / "bad.json").write_text('{"format": "sunstrip.error_model/1"}')

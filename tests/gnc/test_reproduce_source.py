@@ -66,6 +66,12 @@ def test_the_model_has_the_solar_distance_as_an_axis(output, tmp_path):
     assert a == b
 
 
+def test_the_cache_is_not_an_output(output):
+    target = next((output / "cache").iterdir()) / "manifest.json"
+    result = runner.invoke(app, ["error-model", str(output), "--out", str(target)])
+    assert result.exit_code == 2 and "inside the reproduce cache" in result.output
+
+
 def test_a_directory_without_renders_is_one_line(tmp_path):
     (tmp_path / "summary.json").write_text(json.dumps({"plan": "quick"}))
     result = runner.invoke(app, ["error-model", str(tmp_path), "--out",
