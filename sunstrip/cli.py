@@ -338,8 +338,8 @@ def error_model(
     frame_period_ms: Annotated[float | None, typer.Option(
         help="one exposure per frame (default: the exposure time)")] = None,
     latency_frames: Annotated[int, typer.Option(help="frames from exposure to output")] = 1,
-    filter_alpha: Annotated[float, typer.Option(help="the tracker's output filter gain "
-                                                "(1: none)")] = 1.0,
+    filter_alpha: Annotated[float | None, typer.Option(
+        help="the tracker's output filter gain (default 1: none)")] = None,
     mounting_deg: Annotated[str, typer.Option(help="body to sensor: A1,A2,A3 (deg), 42's "
                                               "convention")] = "0,0,0",
     mounting_seq: Annotated[int, typer.Option(help="Euler sequence of --mounting-deg")] = 123,
@@ -353,10 +353,10 @@ def error_model(
     from sunstrip.error_model_job import ModelOptions, run_error_model
 
     try:
-        options = ModelOptions(sigma_bin_deg=sigma_bin_deg,
+        defaults = {} if filter_alpha is None else {"filter_alpha": filter_alpha}
+        options = ModelOptions(**defaults, sigma_bin_deg=sigma_bin_deg,
                                quantisation_arcsec=quantisation_arcsec,
                                frame_period_ms=frame_period_ms, latency_frames=latency_frames,
-                               filter_alpha=filter_alpha,
                                mounting_euler_deg=_mounting(mounting_deg),
                                mounting_seq=mounting_seq, cross_half_field_deg=cross_field_deg,
                                realizations=realizations)

@@ -25,6 +25,7 @@ import numpy as np
 
 import sunstrip
 from centroid.reduction import StageCalibration
+from centroid.tracker import TrackerConfig
 from detector.model import conversion, electrons_per_irradiance, peak_snr
 from detector.noise import expose_frames
 from scenes.load import detector_hash
@@ -61,7 +62,8 @@ class ModelOptions:
     quantisation_arcsec : LSB of the output angle (0: not quantised)
     frame_period_ms : one exposure per frame (default: the exposure time)
     latency_frames : frames between an exposure and its output
-    filter_alpha : the tracker's output filter gain (1: none)
+    filter_alpha : the tracker's output filter gain (default :class:`TrackerConfig`'s, 1:
+        none)
     mounting_euler_deg, mounting_seq : body to sensor, 42's convention
     cross_half_field_deg : one axis: |angle_y| up to which the x table is assumed to hold
         (default: the x field's half width)
@@ -72,7 +74,7 @@ class ModelOptions:
     quantisation_arcsec: float = 0.0
     frame_period_ms: float | None = None
     latency_frames: int = 1
-    filter_alpha: float = 1.0
+    filter_alpha: float = TrackerConfig.filter_alpha
     mounting_euler_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mounting_seq: int = 123
     cross_half_field_deg: float | None = None

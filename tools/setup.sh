@@ -31,8 +31,8 @@ if "$VENV/bin/python" -m pip install -q -e '.[gnc]' >/dev/null 2>&1; then
   echo "setup: [gnc] extra installed (Basilisk $("$VENV/bin/python" -c \
     'from importlib.metadata import version; print(version("bsk"))'))"
 else
-  echo "setup: [gnc] extra not installed: pip found no bsk wheel for $("$VENV/bin/python" \
-    -c 'import platform; print(platform.python_version(), platform.machine())'); the" \
-    "Basilisk test will skip"
+  where=$("$VENV/bin/python" -c 'import platform as p; print(p.python_version(), p.machine())')
+  echo "setup: [gnc] extra not installed: pip could not install bsk for Python $where" \
+    "(no wheel for it, or no index); the Basilisk test will skip"
 fi
 echo "setup: ready ($("$VENV/bin/python" --version), $VENV)"
