@@ -44,15 +44,17 @@ def reference(run, model):
 @pytest.mark.parametrize("two_axis", [False, True])
 def test_the_module_writes_what_measure_gives(synthetic, two_axis):
     model = synthetic(two_axis)
-    run = fly_tumble(model, steps=STEPS, rate_deg_s=(0.05, 0.6, 0.0),
+    run = fly_tumble(model, steps=STEPS, rate_deg_s=(0.05, 1.0, 0.0),
                      start_deg=(0.85, 0.3 if two_axis else 0.0), seed=SEED)
     assert len(run["time_s"]) == STEPS
     want = reference(run, model)
     assert run["raw"].shape == (STEPS, len(RAW_LAYOUT))
     np.testing.assert_allclose(run["raw"], want, rtol=0, atol=1e-12)
-    # the Sun crossed into the field and through the truncated zone
+    # the Sun crossed the field, its truncated zones, and left it (no Sun, then no table)
     valid = run["raw"][:, 2] > 0
-    assert 50 < valid.sum() < STEPS and (run["raw"][valid, 4].astype(int) & 2).any()
+    assert valid.sum() > 50 and (~valid[1:]).sum() > 50
+    flags = run["raw"][:, 4].astype(int)
+    assert (flags[valid] & 2).any() and (flags[1:] & 1).any() and (flags & 16).any()
     # one frame late, time-tagged at the exposure
     period = model.timing.frame_period_ms / 1000
     np.testing.assert_allclose(run["time_tag_s"], run["time_s"] - period, atol=1e-9)
