@@ -25,4 +25,14 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 "$VENV/bin/python" -m pip install -q -e '.[test]'
+# The [gnc] extra (Basilisk, for sunstrip.gnc.basilisk and its test) only where its wheel
+# exists for this Python and platform; without it that test skips and says why.
+if "$VENV/bin/python" -m pip install -q -e '.[gnc]' >/dev/null 2>&1; then
+  echo "setup: [gnc] extra installed (Basilisk $("$VENV/bin/python" -c \
+    'from importlib.metadata import version; print(version("bsk"))'))"
+else
+  where=$("$VENV/bin/python" -c 'import platform as p; print(p.python_version(), p.machine())')
+  echo "setup: [gnc] extra not installed: pip could not install bsk for Python $where" \
+    "(no wheel for it, or no index); the Basilisk test will skip"
+fi
 echo "setup: ready ($("$VENV/bin/python" --version), $VENV)"
