@@ -125,13 +125,22 @@ def template_from_strips(strips: np.ndarray, centre_px: np.ndarray, *,
     frames at many sub-pixel phases fill the curve. Normalising by each strip's sum
     removes the slow change of the flux with angle; the least-squares spline averages the
     render noise of the samples between two knots. The spline spans the offsets where
-    any strip has signal, plus two pixels, and is scaled to unit peak.
+    any strip has signal, plus two pixels, and is scaled to unit peak. Where the frames'
+    sub-pixel phases leave a gap wider than the knot spacing (a coarse sweep, or a
+    two-axis grid whose other axis does not move the image), the knots are spread to 1.5
+    times the gap; past a pixel there is no template (ValueError).
     """
     from scipy.interpolate import make_lsq_spline
 
     strips = np.asarray(strips, dtype=np.float64)
     n = strips.shape[-1]
-    s = (np.arange(n)[None, :] - np.asarray(centre_px, np.float64)[:, None]).ravel()
+    centre_px = np.asarray(centre_px, np.float64)
+    knot_px = max(knot_px, 1.5 * _largest_phase_gap(centre_px))
+    if knot_px > 1.0:
+        raise ValueError(f"template: the frames' images sit at too few sub-pixel phases "
+                         f"(a gap of {_largest_phase_gap(centre_px):.2f} px) to draw the "
+                         "profile; render a finer or a denser sweep")
+    s = (np.arange(n)[None, :] - centre_px[:, None]).ravel()
     v = (strips / strips.sum(axis=-1, keepdims=True)).ravel()
     lit = np.abs(s[v > 1e-6 * v.max()])
     half = min(np.ceil(lit.max()) + 2.0, np.floor(np.abs(s).max()))
@@ -142,7 +151,19 @@ def template_from_strips(strips: np.ndarray, centre_px: np.ndarray, *,
     knots = np.concatenate([[-half] * 4, inner, [half] * 4])
     spline = make_lsq_spline(s, v, knots, k=3)
     peak = spline(np.arange(-half, half, 0.01)).max()
+    if not (np.all(np.isfinite(spline.c)) and peak > 0):
+        raise ValueError("template: the least-squares spline is undetermined (too few "
+                         "frames between two knots)")
     return Template(knots, spline.c / peak)
+
+
+def _largest_phase_gap(centre_px: np.ndarray) -> float:
+    """The largest gap (pixels) between the frames' sub-pixel phases, around the circle:
+    a template's knots must be farther apart than it, or an interval has no sample."""
+    phases = np.unique(np.mod(-np.asarray(centre_px, np.float64), 1.0))
+    if phases.size == 0:
+        return 1.0
+    return float(np.max(np.diff(np.concatenate([phases, phases[:1] + 1.0]))))
 
 
 def _edge_start(strips: np.ndarray, template: Template, threshold: np.ndarray) -> np.ndarray:

@@ -85,3 +85,16 @@ def test_noise_weighted_fit_reaches_the_cramer_rao_bound(profile, template):
         efficiency = (crlb_sigma_px(deriv, np.sqrt(var)) / x.std(ddof=1)) ** 2
         assert 0.9 <= efficiency <= 1 + 4 * np.sqrt(8 / k)
         assert abs(x.mean() - centre) < 4 * x.std() / np.sqrt(k) + 1e-3
+
+
+def test_few_sub_pixel_phases_spread_the_knots_or_refuse(profile):
+    # centres 5.05 px apart (a two-axis grid's other axis): phases 0.05 px apart at best
+    sparse = 40.0 + 5.05 * np.arange(14)
+    t = template_from_strips(profile(sparse), sparse)
+    assert np.all(np.isfinite(t.coefficients))
+    c = 71.3
+    assert np.abs(t(np.arange(N) - c)[0] * profile(74.5).max() - profile(c)).max() \
+        < 0.02 * profile(74.5).max()
+    one_phase = 40.0 + 5.0 * np.arange(14)       # every image at the same phase
+    with pytest.raises(ValueError, match="sub-pixel phases"):
+        template_from_strips(profile(one_phase), one_phase)
