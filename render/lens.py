@@ -63,12 +63,17 @@ class LensGeometry:
 
 
 def lens_geometry(scene: Scene, segments: int | None = None) -> LensGeometry:
-    """The scene's lens placed at its CCD distance."""
-    lens = scene.lens
+    """The scene's lens at its operating temperature, placed at its CCD distance there.
+
+    Its radius, thickness, aperture and length scale by :attr:`Scene.lens_scale`, the
+    CCD distance by the housing's expansion (:attr:`Scene.operating_ccd_distance_mm`).
+    """
+    lens, s = scene.lens, scene.lens_scale
     mis = scene.misalignment
-    return LensGeometry(radius_mm=lens.radius_mm, aperture_mm=lens.aperture_mm,
-                        thickness_mm=lens.center_thickness_mm, length_mm=lens.length_mm,
-                        flat_z_mm=scene.ccd_distance_mm,
+    return LensGeometry(radius_mm=lens.radius_mm * s, aperture_mm=lens.aperture_mm * s,
+                        thickness_mm=lens.center_thickness_mm * s,
+                        length_mm=lens.length_mm * s,
+                        flat_z_mm=scene.operating_ccd_distance_mm,
                         segments=segments or lens.segments,
                         decentre_mm=mis.lens_decentre_um * 1e-3,
                         tilt_rad=np.deg2rad(mis.lens_tilt_deg))

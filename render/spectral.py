@@ -28,7 +28,8 @@ class BandTracer:
     def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None):
         spec, sun = scene.spectrum, scene.sun
         lam, scale, weight = band_samples(spec.start_nm, spec.stop_nm, spec.samples,
-                                          sun.wavelength_nm, scene.detector.band_width_nm)
+                                          sun.wavelength_nm, scene.detector.band_width_nm,
+                                          scene.source_temperature_k)
         self.wavelength_nm, self.weight = lam, weight
         focus = scene.ccd.focus_wavelength_nm or sun.wavelength_nm
         spp = spp or scene.render.spp
@@ -36,10 +37,18 @@ class BandTracer:
         per = max(1, spp // spec.samples)
         self.tracers = [StripTracer(replace(scene, {
             "sun.wavelength_nm": float(w), "ccd.focus_wavelength_nm": focus,
-            "sun.spectral_irradiance_1au_w_m2_nm": float(sun.spectral_irradiance_1au_w_m2_nm
-                                                         * s)}, source="band sample"),
+            **self._irradiance(scene, float(s))}, source="band sample"),
             spp=per, seed=seed + 7919 * (k + 1)) for k, (w, s) in enumerate(zip(lam, scale,
                                                                                strict=True))]
+
+    @staticmethod
+    def _irradiance(scene: Scene, scale: float) -> dict:
+        """The source's irradiance at a band sample: the reference's x its spectrum."""
+        if scene.source.kind == "collimator":
+            return {"source.spectral_irradiance_w_m2_nm":
+                    scene.source.spectral_irradiance_w_m2_nm * scale}
+        return {"sun.spectral_irradiance_1au_w_m2_nm":
+                scene.sun.spectral_irradiance_1au_w_m2_nm * scale}
 
     def render(self, stage_angle_rad, frame_index, cross_angle_rad=0.0, channel: str = "x"):
         """Band strips (n, n_pixels) float32; the arguments as :meth:`StripTracer.render`."""

@@ -140,7 +140,7 @@ def stock_scene(scene: Scene, max_angle_rad: float):
     sensor_class(mi.variant())
     model = disc_model(scene)
     bsdf = mi.load_dict({"type": "dielectric", "ext_ior": 1.0,
-                         "int_ior": scene.lens.index_at(scene.sun.wavelength_nm)})
+                         "int_ior": scene.operating_index_at(scene.sun.wavelength_nm)})
     mi_scene = mi.load_dict({
         "type": "scene",
         "integrator": {"type": "path", "max_depth": MAX_DEPTH},
@@ -150,7 +150,7 @@ def stock_scene(scene: Scene, max_angle_rad: float):
             "type": "ccd_row",
             "n_pixels": scene.ccd.n_pixels,
             "pitch_mm": scene.ccd.pitch_um * 1e-3,
-            "lens_z_mm": scene.ccd_distance_mm,
+            "lens_z_mm": scene.operating_ccd_distance_mm,
             "aperture_mm": scene.lens.aperture_mm,
             "semidiameter_rad": model.semidiameter_rad,
             "max_angle_rad": float(max_angle_rad),

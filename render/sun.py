@@ -18,6 +18,7 @@ import numpy as np
 from render.variant import mitsuba
 from scenes import sun as sunlib
 from scenes.schema import Scene
+from scenes.units import ARCSEC
 
 
 @dataclass(frozen=True)
@@ -43,10 +44,16 @@ class DiscModel:
 
 
 def disc_model(scene: Scene) -> DiscModel:
-    """The scene's Sun as a :class:`DiscModel`."""
-    r = sunlib.semidiameter_rad(scene.sun.au)
-    coeffs = scene.sun.limb_coefficients
-    sun = scene.sun
+    """The scene's source as a :class:`DiscModel`: the Sun, or a lab collimator's disc."""
+    src, sun = scene.source, scene.sun
+    if src.kind == "collimator":
+        r = src.diameter_arcsec / 2 * ARCSEC
+        coeffs = {"uniform": (1.0,), "solar": sun.limb_coefficients,
+                  "polynomial": src.profile_coefficients}[src.profile]
+        return DiscModel(r, coeffs, sunlib.central_radiance(src.spectral_irradiance_w_m2_nm,
+                                                            r, coeffs))
+    r = sunlib.semidiameter_rad(sun.au)
+    coeffs = sun.limb_coefficients
     return DiscModel(r, coeffs, sunlib.central_radiance(sun.spectral_irradiance_w_m2_nm, r,
                                                         coeffs),
                      spot_area=sun.sunspot_area_fraction, spot_offset=-sun.sunspot_offset)

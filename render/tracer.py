@@ -109,7 +109,7 @@ class StripTracer:
         spp = spp or scene.render.spp
         self.setup = TracerSetup(
             geom=lens_geometry(scene, segments), disc=disc_model(scene),
-            index=scene.lens.index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
+            index=scene.operating_index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
             pitch_mm=scene.ccd.pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
             seed=scene.render.seed if seed is None else seed,
             ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),

@@ -13,14 +13,12 @@ from functools import cached_property
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, computed_field, model_validator
+from pydantic import Field, computed_field, model_validator
 
-from scenes import optics, sun
-
-
-class _Frozen(BaseModel):
-    # no infinity or NaN in any float: each has a finite bound too
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+from scenes import optics, sun, thermal
+from scenes.conditions import Source, Thermal
+from scenes.frozen import Frozen as _Frozen
+from scenes.spectra import SUN_TEFF_K
 
 
 class Lens(_Frozen):
@@ -337,6 +335,8 @@ class Scene(_Frozen):
     misalignment: Misalignment = Misalignment()
     spectrum: Spectrum = Spectrum()
     stray: Stray = Stray()
+    source: Source = Source()
+    thermal: Thermal = Thermal()
 
     @computed_field
     @cached_property
@@ -363,6 +363,63 @@ class Scene(_Frozen):
     def pixel_angle_arcsec(self) -> float:
         """Angle one pixel subtends at the nominal focal length (arcsec): pitch / f."""
         return self.ccd.pitch_um * 1e-3 / self.lens.focal_length_mm / sun.ARCSEC
+
+    @property
+    def source_semidiameter_arcsec(self) -> float:
+        """Angular radius of what the sensor looks at: the Sun's, or the collimator's."""
+        if self.source.kind == "collimator":
+            return self.source.diameter_arcsec / 2
+        return self.sun.semidiameter_arcsec
+
+    @property
+    def source_temperature_k(self) -> float:
+        """Colour temperature of the source's spectrum (a band render's weights)."""
+        if self.source.kind == "collimator" and self.source.lamp == "blackbody":
+            return self.source.lamp_temperature_k
+        return SUN_TEFF_K
+
+    @property
+    def lens_scale(self) -> float:
+        """The lens's size relative to its build: 1 + alpha_glass dT."""
+        return 1.0 + thermal.GLASS_CTE_PER_K[self.lens.glass] * self.thermal.delta_k
+
+    @property
+    def operating_ccd_distance_mm(self) -> float:
+        """Flat lens face to CCD (mm) at the operating temperature: the housing's growth.
+
+        The CCD was placed at :attr:`ccd_distance_mm` at the build temperature; the
+        housing in between scales by 1 + alpha dT.
+        """
+        return self.ccd_distance_mm * self.thermal.housing_scale
+
+    def operating_index_at(self, wavelength_nm: float) -> float:
+        """The glass's index relative to the medium around it, at the operating point.
+
+        Notes
+        -----
+        n_rel = (n(lambda) + Delta n_abs(T) - Delta n_abs(T_ref)) / n_medium(lambda): the
+        Sellmeier index (taken as absolute: the 2.7e-4 by which SCHOTT's air-referred
+        index differs is absorbed into the design radius, which is cut for f at the
+        design index; what changes between vacuum and the lab is kept exactly), Schott's
+        dn/dT (:func:`scenes.thermal.delta_index_abs`) and the medium's index
+        (:meth:`Source.medium_index`).
+        """
+        n = float(optics.glass_index(self.lens.glass, wavelength_nm))
+        th = self.thermal
+        dn = (thermal.delta_index_abs(self.lens.glass, wavelength_nm, n, th.temperature_c)
+              - thermal.delta_index_abs(self.lens.glass, wavelength_nm, n,
+                                        th.reference_temperature_c))
+        return float((n + dn) / self.source.medium_index(wavelength_nm))
+
+    @property
+    def operating_detector(self) -> Detector:
+        """The detector at the operating temperature: dark current (and DSNU) scaled."""
+        th = self.thermal
+        if th.delta_k == 0:
+            return self.detector
+        ratio = float(thermal.dark_current_ratio(th.temperature_c, th.reference_temperature_c))
+        return self.detector.model_copy(update={
+            "dark_current_e_per_s": self.detector.dark_current_e_per_s * ratio})
 
     @property
     def half_field_deg(self) -> float:

@@ -45,14 +45,16 @@ def silicon_qe(wavelength_nm, depth_um: float = 10.0, reflectance: float = 0.3) 
 
 
 def band_samples(start_nm: float, stop_nm: float, samples: int, reference_nm: float,
-                 band_width_nm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 band_width_nm: float, temperature_k: float = SUN_TEFF_K
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Wavelengths, solar-irradiance scales and detector weights of a band render.
 
     Returns
     -------
     wavelength_nm : (m,) bin centres
-    irradiance_scale : (m,) the Sun's spectral irradiance there relative to the reference
-        wavelength (blackbody shape)
+    irradiance_scale : (m,) the source's spectral irradiance there relative to the
+        reference wavelength (a blackbody at ``temperature_k``: the Sun's 5772 K, or a
+        lamp's colour temperature)
     weight : (m,) w_k = QE_k / QE_ref x lambda_k / lambda_ref x dlambda / band_width, so
         that E_eff = sum_k w_k E_k is the irradiance that, through the detector's
         reference QE and band width, gives the band's photo-electrons
@@ -64,7 +66,8 @@ def band_samples(start_nm: float, stop_nm: float, samples: int, reference_nm: fl
     """
     edges = np.linspace(start_nm, stop_nm, samples + 1)
     lam = 0.5 * (edges[:-1] + edges[1:])
-    scale = blackbody_relative(lam) / blackbody_relative(reference_nm)
+    scale = blackbody_relative(lam, temperature_k) / blackbody_relative(reference_nm,
+                                                                       temperature_k)
     qe_rel = silicon_qe(lam) / silicon_qe(reference_nm)
     weight = qe_rel * lam / reference_nm * np.diff(edges) / band_width_nm
     return lam, scale, weight

@@ -241,7 +241,7 @@ def reproduce_sweeps(src: Path, cal_paths: list[Path], realizations: int | None)
     with Dataset.open(_cache_run(cache, "calibration", True), job="error-model") as ds:
         scene, cal_x = ds.manifest.resolved_scene, ds.frames()["irradiance"]
         cal_rad, cal_hash = np.deg2rad(ds.manifest.stage_angle_deg), ds.manifest.config_hash
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    conv = conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm)
     if cal_paths:
         cal, cal_file = _match_calibrations(cal_paths, ["x"])["x"]
     else:
@@ -259,8 +259,8 @@ def reproduce_sweeps(src: Path, cal_paths: list[Path], realizations: int | None)
             continue
         with Dataset.open(path, job="error-model") as ds:
             sc, frames, m = ds.manifest.resolved_scene, ds.frames()["irradiance"], ds.manifest
-        dn, fl = expose_frames(frames, conversion(sc.detector, sc.ccd, sc.sun.wavelength_nm),
-                               noise_seed=TEST_SEED, realizations=k)
+        conv = conversion(sc.operating_detector, sc.ccd, sc.sun.wavelength_nm)
+        dn, fl = expose_frames(frames, conv, noise_seed=TEST_SEED, realizations=k)
         strips = _memory_strips(path, sc, frames, dn, fl, np.deg2rad(m.stage_angle_deg),
                                 m.config_hash)
         exp, _, flag = reduce_strips(strips, cal, cal.reduction.spec, cal.field)

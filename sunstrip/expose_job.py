@@ -89,7 +89,7 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         m = ds.manifest
         scene = _scene(m.resolved_scene, detector, detector_source)
         channels = ccd_channels(scene)
-        convs = [conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
+        convs = [conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
                  for c in range(len(channels))]
         dtype = dn_dtype(scene.detector.adc_bits)
         _check_room(out, m.n_frames * realizations * m.n_pixels * len(channels)

@@ -23,6 +23,7 @@ from detector.noise import expose_frames
 from render.sun import disc_model
 from scenes.load import load_scene, replace
 from sunstrip.datasets import atomic_write_bytes, atomic_write_json
+from sunstrip.reproduce_flight import flight_results
 from sunstrip.reproduce_plan import (
     DERIVATIVE_STEP_PX,
     FULL,
@@ -49,7 +50,8 @@ DELTAS = (1 / 2500, 1 / 1000, 1 / 300, 1 / 100, 1 / 50)
 ANALYSIS = ("expose", "random error (eq. 4, A6, Cramer-Rao)", "estimators against the bound",
             "method, fixed, invariance, asymmetry, stray light", "solar distance",
             "the paper's experiment", "readings of the paper's figures",
-            "sensor Monte Carlo", "report")
+            "sensor Monte Carlo", "lab to flight: transfer, thermal sweep",
+            "tolerance Monte Carlo", "report")
 
 
 def run_reproduce(preset: str, out: Path, *, quick: bool = False,
@@ -80,7 +82,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     reference = reference_from_frames(cal.x)
     bias = scene.detector.bias_dn
 
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    conv = conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm)
     cal_dn = expose_frames(cal.x, conv, noise_seed=1, realizations=sizes.sweep_realizations)
     test_dn = expose_frames(test.x, conv, noise_seed=2, realizations=sizes.sweep_realizations)
     fine_dn = expose_frames(r["fine"].x, conv, noise_seed=3,
@@ -168,6 +170,9 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
                                              specs=(PRESET_SPEC, BEST_SPEC),
                                              reference=reference)
     step(f"sensor Monte Carlo ({sizes.sensors} sensors)")
+    flight = flight_results(r, sizes, PRESET_SPEC)
+    step("lab to flight: transfer, thermal sweep")
+    step("tolerance Monte Carlo")
 
     result = summary.Results(
         scene=scene, plan_name=sizes.name, random=random_main, random_deltas=random_deltas,
@@ -176,6 +181,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
         best_estimator=BEST_SPEC.name, edge=edge, fine=fine, readings=readings,
         monte_carlo=monte_carlo, tolerances=tol, solar=solar, spectral=spectral,
         ghost=tuple(ghost), sunspot_rendered=sunspot_rendered, coupling=coupling,
+        flight=flight,
         fixed_profile=fixed.x[2], threshold_dn=preset_threshold,
         timing=summary.Timing(render_s=sum(v.wall_s for v in r.values()),
                               renders=len(r), cached=sum(v.cached for v in r.values()),

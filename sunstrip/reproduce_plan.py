@@ -17,7 +17,7 @@ from scenes.load import config_hash, replace
 from scenes.schema import Scene
 from sunstrip.datasets import Dataset, rendered_hash
 from sunstrip.render_job import run_render
-from validation import tolerances
+from validation import flight, tolerances
 
 
 @dataclass(frozen=True)
@@ -33,12 +33,16 @@ class Sizes:
     fine_realizations: int
     coupling_grid: int
     sensors: int
+    band_transfer: bool
+    flight_count: int | None
 
 
 FULL = Sizes("full", sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizations=1000,
-             sweep_realizations=4, fine_realizations=50, coupling_grid=31, sensors=20)
+             sweep_realizations=4, fine_realizations=50, coupling_grid=31, sensors=20,
+             band_transfer=True, flight_count=None)
 QUICK = Sizes("quick", sweep_spp=64, fixed_spp=1024, s_curve_spp=1024, realizations=500,
-              sweep_realizations=2, fine_realizations=20, coupling_grid=21, sensors=8)
+              sweep_realizations=2, fine_realizations=20, coupling_grid=21, sensors=8,
+              band_transfer=False, flight_count=301)
 
 #: Stage angles (deg) of the random-error case, the stray light and the tolerances.
 FIXED_ANGLES_DEG = (-0.8, -0.4, 0.0, 0.4, 0.8)
@@ -130,7 +134,63 @@ def render_requests(scene: Scene, sizes: Sizes) -> tuple[RenderRequest, ...]:
     out += [RenderRequest(f"misalign-{label}", lo, hi, k, seed_offset=6,
                           updates=tuple(updates.items()))
             for label, updates in tolerances.perturbed()]
-    return tuple(out)
+    return tuple(out + flight_requests(scene, sizes))
+
+
+def thermal_label(kind: str, temperature_c: float) -> str:
+    """The request label of a thermal sweep ("calibration" or "test") at a temperature."""
+    return f"thermal-{kind}-{temperature_c:+g}C"
+
+
+def transfer_label(key: str) -> str:
+    """The request label of a transfer case's calibration sweep."""
+    return f"transfer-{key}-calibration"
+
+
+def flight_label(label: str, sizes: Sizes) -> str:
+    """The label of a flight sweep (calibration, test, test-perihelion, test-aphelion): the
+    experiment's own when the lab-to-flight sweeps have the preset's count."""
+    return label if sizes.flight_count is None else f"flight-{label}"
+
+
+def flight_requests(scene: Scene, sizes: Sizes) -> list[RenderRequest]:
+    """The lab-to-flight renders: lab calibrations, thermal sweeps, band transfer.
+
+    Their sweeps have ``sizes.flight_count`` angles (default the preset's); with another
+    count the flight's own calibration and test sweeps are rendered at it too.
+    """
+    sw = scene.sweep
+    n = sizes.flight_count or sw.count
+    half = (sw.stop_deg - sw.start_deg) / (n - 1) / 2
+    build = scene.thermal.temperature_c
+
+    def cal(label, updates):
+        return RenderRequest(label, sw.start_deg, sw.stop_deg, n, updates=tuple(updates))
+
+    def test(label, updates):
+        return RenderRequest(label, sw.start_deg + half, sw.stop_deg - half, n - 1,
+                             seed_offset=1, updates=tuple(updates))
+
+    out = []
+    if sizes.flight_count is not None:
+        out += [cal(flight_label("calibration", sizes), ()),
+                test(flight_label("test", sizes), ())]
+        out += [test(flight_label(f"test-{name}", sizes), (("sun.date", day),))
+                for name, day in SOLAR_DATES]
+    out += [cal(transfer_label(key), u.items()) for key, _, u in flight.TRANSFER_CASES]
+    out += [cal(thermal_label("calibration", t), (("thermal.temperature_c", t),))
+            for t in flight.COMPENSATION_C if t != build]
+    out += [test(thermal_label("test", t), (("thermal.temperature_c", t),))
+            for t in flight.THERMAL_C if t != build]
+    if sizes.band_transfer:
+        band = (("spectrum.kind", "band"),)
+        out += [RenderRequest("band-calibration", sw.start_deg, sw.stop_deg, sw.count,
+                              updates=band),
+                RenderRequest("band-test", sw.start_deg + half, sw.stop_deg - half,
+                              sw.count - 1, seed_offset=1, updates=band),
+                RenderRequest("band-lab-calibration", sw.start_deg, sw.stop_deg, sw.count,
+                              updates=band + tuple(flight.LAB_SOURCE.items()))]
+    return out
 
 
 def stray_labels(base_updates: dict, updates: dict) -> tuple[str, str]:

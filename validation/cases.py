@@ -37,7 +37,7 @@ from validation.profile import ideal_lens_strip
 
 
 def _noise_free_dn(irradiance: np.ndarray, scene: Scene) -> tuple[np.ndarray, object]:
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    conv = conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm)
     return signal_dn(irradiance, conv).astype(np.float64) + scene.detector.bias_dn, conv
 
 

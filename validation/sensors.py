@@ -74,7 +74,7 @@ def sensor_monte_carlo(cal_irr: np.ndarray, cal_angle_rad: np.ndarray, test_irr:
     rows = {s.name: [] for s in specs}
     for j, seed in enumerate(seeds):
         sc = replace(scene, {"detector.sensor_seed": seed}, source="sensor Monte Carlo")
-        conv = conversion(sc.detector, sc.ccd, sc.sun.wavelength_nm)
+        conv = conversion(sc.operating_detector, sc.ccd, sc.sun.wavelength_nm)
         cal = expose_frames(cal_irr, conv, noise_seed=derived_seed(base, NOISE_KEY, j, 1),
                             realizations=realizations)
         test = expose_frames(test_irr, conv, noise_seed=derived_seed(base, NOISE_KEY, j, 2),
@@ -150,7 +150,7 @@ def readings_study(cal_irr, cal_angle_rad, test_irr, test_angle_rad, scene: Scen
     out = []
     for label, updates, fraction in readings:
         sc = reading_scene(scene, updates, peak_irradiance)
-        conv = conversion(sc.detector, sc.ccd, sc.sun.wavelength_nm)
+        conv = conversion(sc.operating_detector, sc.ccd, sc.sun.wavelength_nm)
         cal = expose_frames(cal_irr, conv, noise_seed=1, realizations=realizations)
         test = expose_frames(test_irr, conv, noise_seed=2, realizations=realizations)
         out.append(ReadingResult(label, sc, fraction, tuple(

@@ -27,7 +27,7 @@ from detector.model import (
 )
 from scenes.schema import Scene
 from scenes.units import ARCSEC
-from validation import budget_figures, figures
+from validation import budget_figures, figures, flight_report
 from validation.budget import EDGE_MAX_ERROR_PX, profile_stats
 from validation.cases import (
     Asymmetry,
@@ -115,6 +115,7 @@ class Results:
     fixed_profile: np.ndarray
     threshold_dn: float
     timing: Timing
+    flight: object = None   # sunstrip.reproduce_flight.FlightResults (lab to flight)
 
     @property
     def experiment(self) -> Experiment:
@@ -245,6 +246,8 @@ def build_summary(r: Results) -> dict:
                    "this_run_render_s": round(r.timing.this_run_render_s, 2),
                    "analysis_s": round(r.timing.analysis_s, 2)},
     }
+    if r.flight is not None:
+        summary |= flight_report.summary(r.flight)
     summary["table"] = _table(summary, px, r)
     return summary
 
@@ -341,6 +344,8 @@ def write_report(r: Results, out: Path) -> Document:
         "asymmetry.png": budget_figures.asymmetry_figure(r.asymmetry, px),
         "coupling.png": coupling_figure(r.coupling, title="cross-axis coupling"),
     }
+    if r.flight is not None:
+        figs |= flight_report.figures(r.flight)
     for name, fig in figs.items():
         save_figure(fig, out / name)
     blocks = _blocks(r, m)
@@ -366,4 +371,5 @@ def _blocks(r: Results, m: dict) -> list:
     return [Heading(f"sunstrip reproduce: {r.scene.name} ({r.plan_name} run; its numbers "
                     f"took {tm.compute_s:.0f} s to compute: {tm.renders} renders "
                     f"{tm.render_s:.0f} s, analysis {tm.analysis_s:.0f} s)", 1),
-            table, *narrative(r, m)]
+            table, *narrative(r, m),
+            *(flight_report.blocks(r.flight, m) if r.flight is not None else [])]

@@ -210,7 +210,7 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     def mean(points, attr):
         return float(np.mean([getattr(p, attr) for p in points])) if points else math.nan
 
-    conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
+    conv = conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm)
     dn0 = signal_dn(fixed[2][None], conv)[0].astype(np.float64)
     stats = profile_stats(dn0, thr * dn0.max())
     cal_dn, cal_flags = expose_frames(cal, conv, noise_seed=1,

@@ -164,6 +164,8 @@ def test_an_inf_in_a_toml_file_is_refused_before_any_render(tmp_path):
         load_scene(path)
 
 def test_every_float_field_has_a_finite_upper_and_lower_bound():
+    import typing
+
     import annotated_types
     from pydantic import BaseModel
 
@@ -173,8 +175,14 @@ def test_every_float_field_has_a_finite_upper_and_lower_bound():
         if not (isinstance(model, type) and issubclass(model, BaseModel)):
             continue
         for name, field in model.model_fields.items():
-            if float not in (field.annotation, *getattr(field.annotation, "__args__", ())):
+            args = getattr(field.annotation, "__args__", ())
+            metadata = field.metadata
+            if args and typing.get_origin(field.annotation) is tuple:   # bounded items
+                metadata = getattr(args[0], "__metadata__", ())
+                metadata = [m for f in metadata for m in getattr(f, "metadata", [f])]
+                args = typing.get_args(args[0])[:1]
+            if float not in (field.annotation, *args):
                 continue
-            kinds = {type(m) for m in field.metadata}
+            kinds = {type(m) for m in metadata}
             assert kinds & {annotated_types.Gt, annotated_types.Ge}, f"{model.__name__}.{name}"
             assert kinds & {annotated_types.Lt, annotated_types.Le}, f"{model.__name__}.{name}"

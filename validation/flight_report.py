@@ -1,0 +1,170 @@
+"""The report's lab-to-flight section: transfer, thermal sweep, tolerance Monte Carlo.
+
+Builds the ``summary.json`` entries (``transfer``, ``thermal``,
+``tolerance_monte_carlo``), the figures and the text from the results of
+:mod:`validation.flight` and :mod:`validation.tolerance_mc`; no number is typed here.
+"""
+
+from __future__ import annotations
+
+from matplotlib.figure import Figure
+
+from validation.flight import LAB_SOURCE
+from validation.report import Heading, Image, Paragraph, Table
+
+
+def _f(v, digits=3) -> str:
+    return f"{v:.{digits}g}"
+
+
+def summary(fr) -> dict:
+    """The lab-to-flight entries of ``summary.json`` (arcsec, C)."""
+    lab = fr.transfer[0]
+    th = fr.thermal
+    out = {
+        "transfer": {
+            "lab_source": {k.split(".", 1)[1]: v for k, v in LAB_SOURCE.items()},
+            "tests": list(lab.tests),
+            "max_error_arcsec": max(lab.max_error_arcsec),
+            "self_max_error_arcsec": max(lab.self_max_error_arcsec),
+            "untruncated_max_error_arcsec": max(lab.untruncated_arcsec),
+            "self_untruncated_max_error_arcsec": max(lab.self_untruncated_arcsec),
+            "by_test_arcsec": list(lab.max_error_arcsec),
+            "causes": {t.label: max(t.max_error_arcsec) for t in fr.transfer[1:]},
+            "band": None if fr.band_transfer is None else {
+                "max_error_arcsec": max(fr.band_transfer.max_error_arcsec),
+                "self_max_error_arcsec": max(fr.band_transfer.self_max_error_arcsec)}},
+        "thermal": {
+            "temperatures_c": list(th.temperatures_c),
+            "max_error_arcsec": list(th.max_error_arcsec),
+            "compensated_max_error_arcsec": list(th.compensated_max_error_arcsec),
+            "untruncated_max_error_arcsec": list(th.untruncated_arcsec),
+            "compensated_untruncated_max_error_arcsec": list(th.compensated_untruncated_arcsec),
+            "calibration_temperatures_c": list(th.calibration_c)},
+    }
+    mc = fr.tolerance_monte_carlo
+    if mc is not None:
+        out["tolerance_monte_carlo"] = {
+            "instruments": len(mc.max_error_arcsec),
+            "max_error_p50_arcsec": mc.percentile("max_error_arcsec", 50),
+            "max_error_p95_arcsec": mc.percentile("max_error_arcsec", 95),
+            "three_sigma_p50_arcsec": mc.percentile("three_sigma_arcsec", 50),
+            "three_sigma_p95_arcsec": mc.percentile("three_sigma_arcsec", 95),
+            "shares": dict(mc.shares), "dominant": mc.dominant}
+    return out
+
+
+def thermal_figure(th) -> Figure:
+    """The error over the field at each temperature, and the max error against T."""
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    ax_e, ax_t = fig.subplots(1, 2)
+    for k, t in enumerate(th.temperatures_c):
+        ax_e.plot(th.angle_deg, th.error_arcsec[k], lw=0.8, color=f"C{k}", label=f"{t:g} C")
+    ax_e.set(xlabel="stage angle [deg]", ylabel="error, mean over realizations [arcsec]",
+             title=f"table of {th.calibration_c[len(th.calibration_c) // 2]:g} C at each T")
+    ax_e.legend(fontsize=8)
+    ax_t.plot(th.temperatures_c, th.max_error_arcsec, "o-", label="one table")
+    ax_t.plot(th.temperatures_c, th.compensated_max_error_arcsec, "s-",
+              label="compensated (tables at " + ", ".join(f"{c:g}" for c in th.calibration_c)
+              + " C)")
+    ax_t.set(xlabel="temperature [C]", ylabel="max error, whole field [arcsec]",
+             title="thermal sweep")
+    ax_t.legend(fontsize=8)
+    for ax in (ax_e, ax_t):
+        ax.grid(alpha=0.3)
+    return fig
+
+
+def figures(fr) -> dict:
+    from validation.figures import monte_carlo_histogram
+
+    figs = {"thermal_sweep.png": thermal_figure(fr.thermal)}
+    if fr.tolerance_monte_carlo is not None:
+        figs["tolerance_monte_carlo.png"] = monte_carlo_histogram((fr.tolerance_monte_carlo,))
+    return figs
+
+
+def blocks(fr, m: dict) -> list:
+    """The section's headings, text and tables."""
+    return [Heading("From the lab bench to orbit"), *_transfer(fr, m), *_thermal(fr),
+            *_tolerances(fr, m)]
+
+
+def _transfer(fr, m) -> list:
+    t, lab = m["transfer"], fr.transfer[0]
+    src = t["lab_source"]
+    rows = tuple((tr.label, *(_f(v) for v in tr.max_error_arcsec),
+                  *(_f(v) for v in tr.untruncated_arcsec)) for tr in fr.transfer)
+    rows += (("the flight's own calibration (the Sun, in vacuum)",
+              *(_f(v) for v in lab.self_max_error_arcsec),
+              *(_f(v) for v in lab.self_untruncated_arcsec)),)
+    o = fr.optics["lab"]
+    text = (f"Calibrated on a lab sweep of a collimator (a {src['profile']} disc the size of "
+            f"the Sun at 1 AU, a {src['lamp_temperature_k']:g} K lamp) in the lab's air, "
+            "then applied to the Sun in vacuum at 1 AU and at the year's extremes: the "
+            f"transfer error is {_f(t['max_error_arcsec'])}\" over the whole field "
+            f"({_f(t['untruncated_max_error_arcsec'])}\" over whole images), against "
+            f"{_f(t['self_max_error_arcsec'])}\" for the flight's own calibration. Each part "
+            "of the lab source alone shows which matters. The air lengthens the focal "
+            f"length by {_f(o['focal_length_change_um'])} um (the CCD is then "
+            f"{_f(-o['focus_error_um'])} um inside the focus), but the image scale, set by "
+            "where the CCD sits, changes by "
+            f"{_f(o['plate_scale_change_ppm'], 2)} ppm: the air barely shows. The source's "
+            "profile changes the shape of every truncated image, and the fit made on it: "
+            "that is the transfer error.")
+    out = [Heading("Calibration transfer: collimator in air to the Sun in vacuum", 3),
+           Paragraph(text),
+           Table(("calibrated on", *(f"max error, {x} (\")" for x in lab.tests),
+                  *(f"untruncated, {x} (\")" for x in lab.tests)), rows)]
+    if fr.band_transfer is not None:
+        b = fr.band_transfer
+        out.append(Paragraph(
+            f"In a band render (450-1000 nm, the lamp's spectrum against the Sun's): "
+            f"{_f(max(b.max_error_arcsec))}\" transferred, "
+            f"{_f(max(b.self_max_error_arcsec))}\" self-calibrated, at 1 AU."))
+    return out
+
+
+def _thermal(fr) -> list:
+    th = fr.thermal
+    rows = tuple((f"{t:g}", _f(a), _f(b), _f(c), _f(d)) for t, a, b, c, d in zip(
+        th.temperatures_c, th.max_error_arcsec, th.compensated_max_error_arcsec,
+        th.untruncated_arcsec, th.compensated_untruncated_arcsec, strict=True))
+    nodes = ", ".join(f"{c:g}" for c in th.calibration_c)
+    o = fr.optics["thermal"]
+    ends = (th.temperatures_c[0], th.temperatures_c[-1])
+    shifts = " and ".join(f"{o[t]['focus_error_um']:+.0f} um of defocus, "
+                          f"{o[t]['plate_scale_change_ppm']:+.0f} ppm of image scale at "
+                          f"{t:g} C" for t in ends)
+    return [Heading("Thermal sweep", 3),
+            Paragraph("The sensor calibrated at its build temperature, then operated at "
+                      "others: the housing moves the CCD, the lens grows and its index "
+                      "moves (Schott's dn/dT for N-BK7), the dark current follows Janesick's "
+                      f"law ({shifts}: the scale, from the housing, is what the table "
+                      "sees). "
+                      f"The compensated table has calibrations at {nodes} C and is linear "
+                      "in temperature between them (a thermistor on the head gives T)."),
+            Table(("temperature (C)", "max error, one table (\")", "compensated (\")",
+                   "untruncated, one table (\")", "untruncated, compensated (\")"), rows),
+            Image("thermal_sweep.png")]
+
+
+def _tolerances(fr, m) -> list:
+    mc = fr.tolerance_monte_carlo
+    if mc is None:
+        return []
+    t = m["tolerance_monte_carlo"]
+    rows = tuple((name, _f(share, 2)) for name, share in
+                 sorted(mc.shares.items(), key=lambda kv: -kv[1]))
+    return [Heading("Assembly tolerances as distributions", 3),
+            Paragraph(f"{t['instruments']} instruments, each drawn from the 1-sigma "
+                      "tolerances of the scene's [tolerances] table, rendered, calibrated "
+                      "on its own sweep and scored on an independent one like the paper's "
+                      f"experiment: max error p50 {_f(t['max_error_p50_arcsec'])}\", p95 "
+                      f"{_f(t['max_error_p95_arcsec'])}\"; random 3 sigma p50 "
+                      f"{_f(t['three_sigma_p50_arcsec'])}\", p95 "
+                      f"{_f(t['three_sigma_p95_arcsec'])}\". The largest share of the max "
+                      f"error's variance: {t['dominant']}."),
+            Table(("tolerance", "share of the variance (first-order)"), rows),
+            Image("tolerance_monte_carlo.png")]
+
