@@ -9,6 +9,7 @@ quantise the limb to ~2.6".
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import cache
@@ -18,7 +19,6 @@ import numpy as np
 from render.variant import mitsuba
 from scenes import sun as sunlib
 from scenes.schema import Scene
-from scenes.units import ARCSEC
 
 
 @dataclass(frozen=True)
@@ -45,18 +45,13 @@ class DiscModel:
 
 def disc_model(scene: Scene) -> DiscModel:
     """The scene's source as a :class:`DiscModel`: the Sun, or a lab collimator's disc."""
-    src, sun = scene.source, scene.sun
-    if src.kind == "collimator":
-        r = src.diameter_arcsec / 2 * ARCSEC
-        coeffs = {"uniform": (1.0,), "solar": sun.limb_coefficients,
-                  "polynomial": src.profile_coefficients}[src.profile]
-        return DiscModel(r, coeffs, sunlib.central_radiance(src.spectral_irradiance_w_m2_nm,
-                                                            r, coeffs))
-    r = sunlib.semidiameter_rad(sun.au)
-    coeffs = sun.limb_coefficients
-    return DiscModel(r, coeffs, sunlib.central_radiance(sun.spectral_irradiance_w_m2_nm, r,
-                                                        coeffs),
-                     spot_area=sun.sunspot_area_fraction, spot_offset=-sun.sunspot_offset)
+    r, coeffs, irradiance = scene.source_disc
+    model = DiscModel(r, coeffs, sunlib.central_radiance(irradiance, r, coeffs))
+    if scene.source.kind == "collimator":
+        return model
+    sun = scene.sun
+    return dataclasses.replace(model, spot_area=sun.sunspot_area_fraction,
+                               spot_offset=-sun.sunspot_offset)
 
 
 def _spotted(model: DiscModel, px, py, radiance):

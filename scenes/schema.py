@@ -19,6 +19,7 @@ from scenes import optics, sun, thermal
 from scenes.conditions import Source, Thermal
 from scenes.frozen import Frozen as _Frozen
 from scenes.spectra import SUN_TEFF_K
+from scenes.units import ARCSEC
 
 
 class Lens(_Frozen):
@@ -370,6 +371,17 @@ class Scene(_Frozen):
         if self.source.kind == "collimator":
             return self.source.diameter_arcsec / 2
         return self.sun.semidiameter_arcsec
+
+    @property
+    def source_disc(self) -> tuple[float, tuple[float, ...], float]:
+        """(semidiameter (rad), a_k of I(mu)/I(1), irradiance at normal incidence) of the
+        disc the sensor looks at: the Sun at its distance, or the collimator's."""
+        src, s = self.source, self.sun
+        if src.kind == "collimator":
+            coeffs = {"uniform": (1.0,), "solar": s.limb_coefficients,
+                      "polynomial": src.profile_coefficients}[src.profile]
+            return src.diameter_arcsec / 2 * ARCSEC, coeffs, src.spectral_irradiance_w_m2_nm
+        return sun.semidiameter_rad(s.au), s.limb_coefficients, s.spectral_irradiance_w_m2_nm
 
     @property
     def source_temperature_k(self) -> float:

@@ -81,7 +81,9 @@ def compute_point(payload: dict) -> dict:
         strips = render_strips
     else:
         strips = analytic_strips
-    figures = evaluate_point(scene, spec, settings, strips)
+    lab = payload.get("lab")
+    lab = None if lab is None else scene_from_dict(lab, source="trade point (lab)")
+    figures = evaluate_point(scene, spec, settings, strips, lab)
     return {"figures": {k: _plain(v) for k, v in figures.items()},
             "note": point_note(figures),
             "meta": {"wall_s": round(time.perf_counter() - t0, 3), "pid": os.getpid()}}
@@ -114,9 +116,16 @@ def _lookup(data: dict, dotted: str):
 def base_params(point: Point, keys: tuple[str, ...]) -> dict[str, Any]:
     """The values a point has for each of the study's keys (scene or estimator)."""
     inputs = scene_inputs(point.scene)
+    lab = scene_inputs(point.lab_scene) if point.lab_scene is not None else inputs
     spec = point.spec.to_dict()
-    return {k: spec[k.partition(".")[2]] if k.startswith("estimator.") else _lookup(inputs, k)
-            for k in keys}
+
+    def value(k):
+        section, _, rest = k.partition(".")
+        if section == "estimator":
+            return spec[rest]
+        return _lookup(lab, rest) if section == "lab" else _lookup(inputs, k)
+
+    return {k: value(k) for k in keys}
 
 
 def build_tasks(plan: Plan, fidelities: tuple[str, ...]) -> list[Task]:
@@ -133,8 +142,10 @@ def build_tasks(plan: Plan, fidelities: tuple[str, ...]) -> list[Task]:
 
 
 def _payload(task: Task, settings: Settings) -> dict:
+    lab = task.point.lab_scene
     return {"scene": scene_inputs(task.point.scene), "estimator": task.point.spec.to_dict(),
-            "settings": settings.model_dump(mode="json"), "fidelity": task.fidelity}
+            "settings": settings.model_dump(mode="json"), "fidelity": task.fidelity,
+            "lab": None if lab is None else scene_inputs(lab)}
 
 
 def _read_cache(path: Path) -> dict | None:

@@ -92,7 +92,8 @@ def analytic_strips(scene: Scene, angles_rad: np.ndarray, spp: int = 0,
 
     :func:`validation.profile.ideal_lens_strip` at every angle (``spp`` and ``seed`` are
     ignored: there is no Monte Carlo). Monochrome at
-    ``sun.wavelength_nm``; no aberrations, no defocus, no misalignment.
+    ``sun.wavelength_nm``; the source's disc (the Sun, or a collimator's); no aberrations,
+    no defocus, no misalignment, no medium or temperature (an ideal lens).
 
     Returns
     -------
@@ -100,9 +101,8 @@ def analytic_strips(scene: Scene, angles_rad: np.ndarray, spp: int = 0,
     """
     del spp, seed
     f = scene.lens.focal_length_mm
-    radius = sunlib.semidiameter_rad(scene.sun.au)
-    coeffs = scene.sun.limb_coefficients
-    l0 = sunlib.central_radiance(scene.sun.spectral_irradiance_w_m2_nm, radius, coeffs)
+    radius, coeffs, irradiance = scene.source_disc
+    l0 = sunlib.central_radiance(irradiance, radius, coeffs)
     return ideal_lens_strip(
         n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3, focal_length_mm=f,
         aperture_mm=scene.lens.aperture_mm, transmittance=scene.lens_transmittance,
@@ -146,8 +146,13 @@ class PointStrips:
     s_angle_rad: np.ndarray
 
 
-def point_strips(scene: Scene, settings: Settings, strips: StripFn) -> PointStrips:
-    """Produce (render or compute) every strip a point needs, with fixed seeds."""
+def point_strips(scene: Scene, settings: Settings, strips: StripFn,
+                 lab: Scene | None = None) -> PointStrips:
+    """Produce (render or compute) every strip a point needs, with fixed seeds.
+
+    With a ``lab`` scene the calibration sweep is the lab's (the test sweep and the rest
+    stay the point's own: the flight).
+    """
     st = settings
     half = scene.half_field_deg
     px_deg = scene.pixel_angle_arcsec / 3600
@@ -162,7 +167,7 @@ def point_strips(scene: Scene, settings: Settings, strips: StripFn) -> PointStri
     s0 = S_CURVE_FRACTION * half
     s_angle = np.deg2rad(np.linspace(s0, s0 + px_deg, S_CURVE_STEPS))
     return PointStrips(
-        cal=strips(scene, cal_angle, st.sweep_spp, st.seed), cal_angle_rad=cal_angle,
+        cal=strips(lab or scene, cal_angle, st.sweep_spp, st.seed), cal_angle_rad=cal_angle,
         test=strips(scene, test_angle, st.sweep_spp, st.seed + 1), test_angle_rad=test_angle,
         fixed=strips(scene, np.deg2rad(fixed_deg), st.fixed_spp, st.seed + 2),
         fixed_deg=fixed_deg,
@@ -171,16 +176,18 @@ def point_strips(scene: Scene, settings: Settings, strips: StripFn) -> PointStri
 
 
 def evaluate_point(scene: Scene, spec: EstimatorSpec, settings: Settings,
-                   strips: StripFn) -> dict[str, float]:
+                   strips: StripFn, lab: Scene | None = None) -> dict[str, float]:
     """The figures of ``summary.json`` for one point (arcsec unless named otherwise).
 
-    Produces the strips (:func:`point_strips`) and scores them (:func:`point_figures`).
+    Produces the strips (:func:`point_strips`) and scores them (:func:`point_figures`);
+    with a ``lab`` scene the calibration is the lab's, the test the point's own.
     """
-    return point_figures(scene, spec, settings, point_strips(scene, settings, strips))
+    return point_figures(scene, spec, settings, point_strips(scene, settings, strips, lab),
+                         lab)
 
 
 def point_figures(scene: Scene, spec: EstimatorSpec, settings: Settings,
-                  ps: PointStrips) -> dict[str, float]:
+                  ps: PointStrips, lab: Scene | None = None) -> dict[str, float]:
     """Score a point's strips: see :data:`FIGURES` for the keys.
 
     Exposes the strips with fixed noise seeds; then the random-error case at the fixed
@@ -191,11 +198,11 @@ def point_figures(scene: Scene, spec: EstimatorSpec, settings: Settings,
     """
     with warnings.catch_warnings():  # a saturating design has no scatter to measure
         warnings.simplefilter("ignore", RuntimeWarning)
-        return _figures(scene, spec, settings, ps)
+        return _figures(scene, spec, settings, ps, lab or scene)
 
 
 def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
-             ps: PointStrips) -> dict[str, float]:
+             ps: PointStrips, lab: Scene) -> dict[str, float]:
     half = scene.half_field_deg
     px = scene.pixel_angle_arcsec
     thr = spec.threshold_fraction if spec.threshold_fraction is not None else 0.1
@@ -213,7 +220,9 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     conv = conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm)
     dn0 = signal_dn(fixed[2][None], conv)[0].astype(np.float64)
     stats = profile_stats(dn0, thr * dn0.max())
-    cal_dn, cal_flags = expose_frames(cal, conv, noise_seed=1,
+    lab_conv = conv if lab is scene else conversion(lab.operating_detector, lab.ccd,
+                                                    lab.sun.wavelength_nm)
+    cal_dn, cal_flags = expose_frames(cal, lab_conv, noise_seed=1,
                                       realizations=st.sweep_realizations)
     test_dn, test_flags = expose_frames(test, conv, noise_seed=2,
                                         realizations=st.sweep_realizations)

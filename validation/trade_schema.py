@@ -13,8 +13,12 @@ A study TOML file::
     sweep_count = 301
 
 Keys are scene keys (``ccd.pitch_um``, ``lens.focal_length_mm``, ``detector.paper_delta``,
-``sun.date``, ``spectrum.kind`` ...) or study keys ``estimator.name``,
-``estimator.threshold_fraction``, ``estimator.half_width_px``, ``estimator.fit_fraction``.
+``sun.date``, ``spectrum.kind`` ...), study keys ``estimator.name``,
+``estimator.threshold_fraction``, ``estimator.half_width_px``, ``estimator.fit_fraction``,
+or lab keys: ``lab.`` and a scene key (``"lab.source.kind" = "collimator"``,
+``"lab.source.profile" = ["uniform", "solar"]``, ``"lab.source.medium"`` ...). A point
+with lab keys is calibrated on the lab (its scene with the lab keys applied) and tested on
+its own scene, the flight: its calibrated figures are the calibration's transfer.
 Every point's scene is validated here, before any work starts; every failure is a
 :class:`StudyError` (a :class:`scenes.load.SceneError`) with a one-line message.
 """
@@ -42,6 +46,8 @@ ESTIMATOR_KEYS = ("name", "threshold_fraction", "half_width_px", "fit_fraction")
 #: Scene sections a study may not vary: the study's settings own them.
 RESERVED = ("sweep", "render", "name", "description")
 MAX_POINTS = 100_000
+#: What a ``lab.`` key may change: the source, the medium, the temperature of the lab.
+LAB_SECTIONS = ("source.", "thermal.")
 FIDELITIES = ("analytic", "render")
 
 
@@ -99,6 +105,7 @@ class Point:
     scene: Scene
     spec: EstimatorSpec
     role: str = "grid"
+    lab_scene: Scene | None = None   # the calibration's scene, when the study has lab keys
 
 
 @dataclass(frozen=True)
@@ -153,6 +160,12 @@ def read_study(path: Path) -> Study:
 
 def _check_key(path: Path, table: str, key: str, inputs: dict) -> None:
     section, _, rest = key.partition(".")
+    if section == "lab":
+        if not rest.startswith(LAB_SECTIONS):
+            raise StudyError(f"{path}: {table}.{key}: a lab key sets the lab's "
+                             f"{' or '.join(s.rstrip('.') for s in LAB_SECTIONS)}")
+        section, _, rest = rest.partition(".")
+        key = f"{section}.{rest}"
     if section == "estimator":
         if rest not in ESTIMATOR_KEYS:
             raise StudyError(f"{path}: {table}.{key}: unknown key (estimator keys: "
@@ -206,22 +219,26 @@ def _estimator(path: Path, values: dict[str, Any], where: str) -> EstimatorSpec:
     return spec
 
 
-def _split(updates: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+def _split(updates: dict[str, Any]) -> tuple[dict, dict, dict]:
+    """(scene, estimator, lab) updates."""
     est = {k.partition(".")[2]: v for k, v in updates.items() if k.startswith("estimator.")}
-    scene = {k: v for k, v in updates.items() if not k.startswith("estimator.")}
-    return scene, est
+    lab = {k.partition(".")[2]: v for k, v in updates.items() if k.startswith("lab.")}
+    scene = {k: v for k, v in updates.items() if not k.startswith(("estimator.", "lab."))}
+    return scene, est, lab
 
 
 def _make_point(path: Path, base: Scene, fixed: dict, params: dict, index: int, total: int,
                 role: str = "grid") -> Point:
     where = f"point {index + 1} of {total}" if role == "grid" else "the base design"
-    scene_up, est_up = _split(fixed | params)
+    scene_up, est_up, lab_up = _split(fixed | params)
     try:
         scene = replace(base, scene_up, source=f"{path} ({where})") if scene_up else base
+        lab = replace(scene, lab_up, source=f"{path} ({where}, lab)") if lab_up else None
     except SceneError as exc:
         raise StudyError(str(exc)) from exc
     spec = _estimator(path, est_up, where)
-    return Point(index, {k: _json_value(v) for k, v in params.items()}, scene, spec, role)
+    return Point(index, {k: _json_value(v) for k, v in params.items()}, scene, spec, role,
+                 lab)
 
 
 def plan_study(path: Path | str) -> Plan:
@@ -251,7 +268,10 @@ def point_hash(point: Point, fidelity: str, settings: Settings) -> str:
     data = {"scene": scene_inputs(point.scene), "estimator": point.spec.to_dict(),
             "fidelity": fidelity, "settings": settings.model_dump(mode="json"),
             "version": TRADE_VERSION}
-    for key in ("name", "description"):
-        data["scene"].pop(key)
+    if point.lab_scene is not None:
+        data["lab"] = scene_inputs(point.lab_scene)
+    for part in ("scene", "lab"):
+        for key in ("name", "description"):
+            data.get(part, {}).pop(key, None)
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()

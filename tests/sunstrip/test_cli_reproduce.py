@@ -19,11 +19,13 @@ KEYS = {"pixel_angle_arcsec", "fov_deg", "n_positions", "pixels_covered", "norma
 NESTED = {"sensor_monte_carlo": {"sensors", "max_error_p50_arcsec", "max_error_p95_arcsec",
                                  "three_sigma_p50_arcsec"},
           "best_estimator": {"name", "sigma_arcsec", "crlb_arcsec", "efficiency"},
-          "readings": {"delta", "prnu", "full_well_e"}}
+          "readings": {"delta", "prnu", "full_well_e"},
+          "transfer": {"lab_source", "max_error_arcsec", "self_max_error_arcsec"},
+          "thermal": {"temperatures_c", "max_error_arcsec", "compensated_max_error_arcsec"}}
 FIGURES = ("fig4_output_5arcmin.png", "fig5_output_60arcsec.png", "error_vs_angle.png",
            "error_by_estimator.png", "sensor_monte_carlo.png", "s_curve.png",
            "sigma_vs_delta.png", "efficiency.png", "fixed_error.png", "invariance.png",
-           "asymmetry.png")
+           "asymmetry.png", "thermal_sweep.png")
 
 
 @pytest.fixture(scope="module")
@@ -58,6 +60,22 @@ def test_summary_has_the_keys_and_the_table(report):
     assert s["best_estimator"]["efficiency"] >= 0.9
     # truncation-aware estimation beats the paper's centroid over the whole field
     assert s["calibrated_max_error_arcsec"] < s["paper_algorithm"]["calibrated_max_error_arcsec"]
+
+
+def test_lab_to_flight_in_the_summary(report):
+    s = json.loads((report / "summary.json").read_text())
+    t, th = s["transfer"], s["thermal"]
+    assert t["lab_source"]["kind"] == "collimator" and t["lab_source"]["medium"] == "air"
+    assert 0 < t["self_max_error_arcsec"] <= t["max_error_arcsec"]
+    assert len(t["by_test_arcsec"]) == 3          # 1 AU, perihelion, aphelion
+    assert th["temperatures_c"] == [-20.0, 0.0, 20.0, 40.0, 60.0]
+    assert len(th["max_error_arcsec"]) == len(th["compensated_max_error_arcsec"]) == 5
+    build = th["temperatures_c"].index(20.0)
+    # at the build temperature the compensated table is the build's own table
+    assert th["compensated_max_error_arcsec"][build] == th["max_error_arcsec"][build]
+    # +-40 K from the build the housing's 0.9e-3 of scale costs arcsec; compensation helps
+    for k in (0, 4):
+        assert th["compensated_max_error_arcsec"][k] < th["max_error_arcsec"][k]
 
 
 def test_report_in_markdown_and_html_with_the_same_table(report):

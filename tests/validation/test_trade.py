@@ -154,3 +154,35 @@ def test_pareto_front_keeps_the_undominated_points():
     fov = np.array([1.0, 2.0, 2.0, 3.0, 1.5, np.nan])
     err = np.array([1.0, 2.0, 3.0, 5.0, 4.0, 0.1])
     assert pareto_front(fov, err).tolist() == [0, 1, 3]
+
+
+def test_lab_keys_calibrate_on_the_lab_and_test_on_the_flight(tmp_path):
+    from validation.trade import analytic_strips, evaluate_point
+    from validation.trade_schema import Settings, plan_study
+
+    study = tmp_path / "lab.toml"
+    study.write_text('base = "feng1987"\n[fixed]\n"lab.source.kind" = "collimator"\n'
+                     '[vary]\n"lab.source.profile" = ["solar", "uniform"]\n'
+                     '"lab.source.medium" = ["vacuum"]\n')
+    plan = plan_study(study)
+    assert [p.lab_scene.source.profile for p in plan.points] == ["solar", "uniform"]
+    assert all(p.scene.source.kind == "sun" for p in plan.points)
+    st = Settings(sweep_count=121, realizations=20)
+    own = evaluate_point(plan.points[0].scene, plan.points[0].spec, st, analytic_strips)
+    solar = evaluate_point(plan.points[0].scene, plan.points[0].spec, st, analytic_strips,
+                           plan.points[0].lab_scene)
+    uniform = evaluate_point(plan.points[1].scene, plan.points[1].spec, st, analytic_strips,
+                             plan.points[1].lab_scene)
+    # a collimator with the Sun's size and profile is the Sun: the transfer loses nothing
+    assert solar["calibrated_max_error_arcsec"] == pytest.approx(
+        own["calibrated_max_error_arcsec"], rel=1e-6)
+    assert uniform["calibrated_max_error_arcsec"] > own["calibrated_max_error_arcsec"]
+
+
+def test_a_lab_key_outside_the_source_and_temperature_is_refused(tmp_path):
+    from validation.trade_schema import StudyError, plan_study
+
+    study = tmp_path / "lab.toml"
+    study.write_text('base = "feng1987"\n[vary]\n"lab.ccd.pitch_um" = [13.5]\n')
+    with pytest.raises(StudyError, match=r"vary\.lab\.ccd\.pitch_um: a lab key sets"):
+        plan_study(study)
