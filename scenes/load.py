@@ -108,11 +108,12 @@ def resolved_dict(scene: Scene) -> dict[str, Any]:
 def config_hash(scene: Scene) -> str:
     """SHA-256 (hex) of everything that determines the rendered (irradiance) frames.
 
-    The name, the description and the detector are left out, so renaming a scene or
+    The name, the description, the detector and the tolerances (they describe a
+    population of instruments, not this one) are left out, so renaming a scene or
     changing its detector keeps the render's cache.
     """
     data = scene_inputs(scene)
-    for key in ("name", "description", "detector"):
+    for key in ("name", "description", "detector", "tolerances"):
         data.pop(key)
     return _hash(data)
 

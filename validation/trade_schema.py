@@ -251,7 +251,7 @@ def point_hash(point: Point, fidelity: str, settings: Settings) -> str:
     data = {"scene": scene_inputs(point.scene), "estimator": point.spec.to_dict(),
             "fidelity": fidelity, "settings": settings.model_dump(mode="json"),
             "version": TRADE_VERSION}
-    for key in ("name", "description"):
+    for key in ("name", "description", "tolerances"):  # tolerances: not this point's
         data["scene"].pop(key)
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()

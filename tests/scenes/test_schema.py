@@ -178,3 +178,33 @@ def test_every_float_field_has_a_finite_upper_and_lower_bound():
             kinds = {type(m) for m in field.metadata}
             assert kinds & {annotated_types.Gt, annotated_types.Ge}, f"{model.__name__}.{name}"
             assert kinds & {annotated_types.Lt, annotated_types.Le}, f"{model.__name__}.{name}"
+
+
+def test_tolerances_default_to_a_precision_head_and_leave_the_render_hash(preset):
+    from scenes.schema import Tolerances
+
+    assert preset.tolerances == Tolerances()
+    assert preset.tolerances.lens_decentre_um > 0 and preset.tolerances.sensor_draw
+    wide = replace(preset, {"tolerances.lens_decentre_um": 50.0, "tolerances.seed": 3})
+    assert wide.tolerances.lens_decentre_um == 50.0
+    assert config_hash(wide) == config_hash(preset)  # a population, not this render
+
+
+@pytest.mark.parametrize("key, value", [
+    ("tolerances.lens_decentre_um", -1.0), ("tolerances.lens_tilt_deg", 2.0),
+    ("tolerances.ccd_tilt_deg", math.inf), ("tolerances.ccd_rotation_deg", math.nan),
+    ("tolerances.defocus_um", 1e4), ("tolerances.seed", -1), ("tolerances.sensor_draw", 1)])
+def test_bad_tolerances_name_the_key(preset, key, value):
+    with pytest.raises(SceneError) as err:
+        replace(preset, {key: value})
+    assert key in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_preset_file_documents_every_tolerance():
+    from scenes.schema import Tolerances
+
+    text = (PRESET_DIR / "feng1987.toml").read_text()
+    assert "# [tolerances]" in text
+    for name, field in Tolerances.model_fields.items():
+        assert f"# {name} = " in text, name
+        assert str(field.default).lower() in text.split(f"# {name} = ")[1].split()[0]
