@@ -27,7 +27,7 @@ import numpy as np
 from centroid.registry import EstimatorSpec
 from scenes.load import config_hash, detector_hash, replace, scene_from_dict, scene_inputs
 from scenes.schema import Scene
-from sunstrip.datasets import atomic_write_json
+from sunstrip.datasets import DatasetError, atomic_write_json, read_json
 from validation.tolerance_mc import (
     DEFAULT_SPEC,
     Instrument,
@@ -135,9 +135,10 @@ def worker_instrument(payload: dict) -> dict:
 
 
 def _read_record(path: Path) -> dict | None:
+    """A cached instrument result, or None (missing or damaged: computed again)."""
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
+        data = read_json(path)
+    except DatasetError:
         return None
     return data if isinstance(data, dict) and "score" in data else None
 
