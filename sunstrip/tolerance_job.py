@@ -143,6 +143,18 @@ def _read_record(path: Path) -> dict | None:
     return data if isinstance(data, dict) and "score" in data else None
 
 
+def _result_paths(scene: Scene, cache: Path, insts: tuple[Instrument, ...], base: dict,
+                  spec: EstimatorSpec) -> list[Path]:
+    """Where each instrument's result is cached (:func:`instrument_key`)."""
+    paths = []
+    for j, inst in enumerate(insts):
+        cal, test = sweep_scenes(scene, inst, base["cal_count"], base["test_count"])
+        key = instrument_key(cal, test, inst, insts[(j + 1) % len(insts)],
+                             realizations=base["realizations"], spec=spec)
+        paths.append(cache / RESULTS / f"{key}.json")
+    return paths
+
+
 def run_tolerance_monte_carlo(scene: Scene, cache: Path, *, instruments: int, cal_count: int,
                               test_count: int, realizations: int, workers: int = 1,
                               scheduler: str | None = None,
@@ -160,19 +172,22 @@ def run_tolerance_monte_carlo(scene: Scene, cache: Path, *, instruments: int, ca
         task per instrument (:func:`sunstrip.trade_job.cluster_client`; a remote
         scheduler's workers must see ``cache``)
     progress : called with (instruments done, instruments) as each finishes
+
+    Raises
+    ------
+    ValueError
+        Fewer than 1 instrument or 2 realizations, fewer than 3 / 2 sweep angles.
     """
+    if instruments < 1 or realizations < 2:
+        raise ValueError(f"instruments {instruments} (>= 1) / realizations {realizations} "
+                         "(>= 2: the random sigma needs two)")
     cache = Path(cache)
     (cache / RESULTS).mkdir(parents=True, exist_ok=True)
     insts = tuple(draw_instrument(scene, j) for j in range(instruments))
     base = {"scene": scene_inputs(scene), "instruments": instruments, "cal_count": cal_count,
             "test_count": test_count, "realizations": realizations,
             "estimator": spec.to_dict(), "cache": str(cache)}
-    paths = []
-    for j, inst in enumerate(insts):
-        cal, test = sweep_scenes(scene, inst, cal_count, test_count)
-        key = instrument_key(cal, test, inst, insts[(j + 1) % instruments],
-                             realizations=realizations, spec=spec)
-        paths.append(cache / RESULTS / f"{key}.json")
+    paths = _result_paths(scene, cache, insts, base, spec)
     records = {j: r for j, p in enumerate(paths) if (r := _read_record(p))}
     todo = [j for j in range(instruments) if j not in records]
 

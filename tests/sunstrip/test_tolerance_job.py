@@ -72,3 +72,10 @@ def test_more_realizations_rescore_the_cached_renders(serial, monkeypatch):
     more = run_tolerance_monte_carlo(load_scene(), cache, **(TINY | {"realizations": 3}))
     assert not np.array_equal(more.three_sigma_arcsec, mc.three_sigma_arcsec)
     assert len(list((cache / RESULTS).glob("*.json"))) == 6
+
+
+def test_impossible_sizes_are_refused_before_any_render(tmp_path):
+    for bad in ({"instruments": 0}, {"realizations": 1}, {"cal_count": 2}):
+        with pytest.raises(ValueError):
+            run_tolerance_monte_carlo(load_scene(), tmp_path, **(TINY | bad))
+    assert not list(tmp_path.glob("tol*"))
