@@ -182,12 +182,12 @@ def run_tolerance_monte_carlo(scene: Scene, cache: Path, *, instruments: int, ca
         raise ValueError(f"instruments {instruments} (>= 1) / realizations {realizations} "
                          "(>= 2: the random sigma needs two)")
     cache = Path(cache)
-    (cache / RESULTS).mkdir(parents=True, exist_ok=True)
     insts = tuple(draw_instrument(scene, j) for j in range(instruments))
     base = {"scene": scene_inputs(scene), "instruments": instruments, "cal_count": cal_count,
             "test_count": test_count, "realizations": realizations,
             "estimator": spec.to_dict(), "cache": str(cache)}
     paths = _result_paths(scene, cache, insts, base, spec)
+    (cache / RESULTS).mkdir(parents=True, exist_ok=True)
     records = {j: r for j, p in enumerate(paths) if (r := _read_record(p))}
     todo = [j for j in range(instruments) if j not in records]
 
