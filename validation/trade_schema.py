@@ -271,7 +271,7 @@ def point_hash(point: Point, fidelity: str, settings: Settings) -> str:
     if point.lab_scene is not None:
         data["lab"] = scene_inputs(point.lab_scene)
     for part in ("scene", "lab"):
-        for key in ("name", "description"):
+        for key in ("name", "description", "tolerances"):  # tolerances: not this point's
             data.get(part, {}).pop(key, None)
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()
