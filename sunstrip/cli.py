@@ -447,6 +447,14 @@ def error_model(
         console.print(f"- {note}", highlight=False, markup=False)
 
 
+def _check_workers(workers: int, scheduler: str | None) -> None:
+    """``--workers`` and ``--scheduler`` of the Dask-capable commands."""
+    if workers < 1:
+        raise UsageError(f"--workers: {workers} must be >= 1")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise UsageError(f"--scheduler: {scheduler!r} is not tcp://HOST:PORT")
+
+
 @app.command()
 @_guarded
 def reproduce(
@@ -455,11 +463,17 @@ def reproduce(
         "out/reproduce"),
     quick: Annotated[bool, typer.Option(help="fewer samples (the tests' run, <= 90 s)")]
     = False,
+    workers: Annotated[int, typer.Option(
+        help="tolerance Monte Carlo: 1 runs it in this process; more: local Dask workers")]
+    = 1,
+    scheduler: Annotated[str | None, typer.Option(
+        help="tolerance Monte Carlo on this Dask scheduler (tcp://HOST:PORT)")] = None,
 ):
     """The paper's experiment and the validation cases: OUT/report.md, .html, summary.json."""
     from scenes.load import load_scene
     from sunstrip.reproduce_job import run_reproduce
 
+    _check_workers(workers, scheduler)
     load_scene(preset)  # a bad preset fails here, before the progress bar
     with _progress() as bar:
         task = bar.add_task("reproduce", total=None)
@@ -467,7 +481,8 @@ def reproduce(
         def progress(message: str, done: int, total: int) -> None:
             bar.update(task, description=message, completed=done, total=total)
 
-        summary = run_reproduce(preset, out, quick=quick, progress=progress)
+        summary = run_reproduce(preset, out, quick=quick, workers=workers,
+                                scheduler=scheduler, progress=progress)
         bar.update(task, description="reproduce: done")
     paper = sum(row["vs_paper"] is True for row in summary["table"])
     compared = sum(row["vs_paper"] is not None for row in summary["table"])
@@ -526,10 +541,7 @@ def trade(
                "both": ("analytic", "render")}
     if fidelity not in choices:
         raise UsageError(f"--fidelity: {fidelity!r} is not analytic, render or both")
-    if workers < 1:
-        raise UsageError(f"--workers: {workers} must be >= 1")
-    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
-        raise UsageError(f"--scheduler: {scheduler!r} is not tcp://HOST:PORT")
+    _check_workers(workers, scheduler)
     plan = plan_study(study)  # a bad study fails here, with one line, before any work
     n_points = (len(plan.points) + 1) * len(choices[fidelity])
     if n_points > LARGE_STUDY and not yes:

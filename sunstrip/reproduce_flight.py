@@ -36,7 +36,8 @@ class FlightResults:
     band_transfer: flight.Transfer | None
     thermal: flight.ThermalSweep
     optics: dict
-    tolerance_monte_carlo: object = None
+    tolerance_monte_carlo: object = None   # validation.tolerance_mc.ToleranceMonteCarlo
+    tolerance_sigma: dict | None = None    # the scene's [tolerances]
 
 
 def optics_at(scene) -> dict:
@@ -77,9 +78,9 @@ def flight_results(r: dict[str, Render], sizes: Sizes, spec: EstimatorSpec) -> F
     band = None
     if sizes.band_transfer:
         lab, lab_ref = cal("band-lab-calibration")
-        own, own_ref = cal("band-calibration")
+        sun, sun_ref = cal("band-calibration")
         band = flight.transfer("band 450-1000 nm: the collimator (3000 K lamp), in air", lab,
-                               lab_ref, own, own_ref,
+                               lab_ref, sun, sun_ref,
                                {"1 AU": exposed(r["band-test"], TEST_SEED, k)}, spec)
     build = r[own("calibration")].scene.thermal.temperature_c
     cals = {t: cal(own("calibration") if t == build else thermal_label("calibration", t))

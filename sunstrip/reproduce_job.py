@@ -9,6 +9,7 @@ of :mod:`validation.sensors`, and writes ``report.md``, ``report.html``, the fig
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +36,7 @@ from sunstrip.reproduce_plan import (
     render_requests,
     stray_labels,
 )
+from sunstrip.tolerance_job import run_tolerance_monte_carlo
 from validation import cases, effects, experiment, sensors, summary, tolerances
 from validation.experiment import build_reduction, peaks_above, reference_from_frames
 from validation.two_axis import coupling_study
@@ -54,11 +56,15 @@ ANALYSIS = ("expose", "random error (eq. 4, A6, Cramer-Rao)", "estimators agains
             "tolerance Monte Carlo", "report")
 
 
-def run_reproduce(preset: str, out: Path, *, quick: bool = False,
+def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int = 1,
+                  scheduler: str | None = None,
                   progress: Callable[[str, int, int], None] | None = None) -> dict:
     """Run everything; return the summary (also written to ``out/summary.json``).
 
     ``progress(message, done, total)`` is called after each render and analysis step.
+    The tolerance Monte Carlo runs its instruments in this process (``workers = 1``, no
+    ``scheduler``) or one Dask task each on ``workers`` local processes or on
+    ``scheduler``; its numbers are the same either way.
     """
     t0 = time.perf_counter()
     sizes = QUICK if quick else FULL
@@ -172,7 +178,20 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False,
     step(f"sensor Monte Carlo ({sizes.sensors} sensors)")
     flight = flight_results(r, sizes, PRESET_SPEC)
     step("lab to flight: transfer, thermal sweep")
-    step("tolerance Monte Carlo")
+
+    def instrument_done(k: int, n: int) -> None:
+        if progress:
+            progress(f"tolerance Monte Carlo: {k} of {n} instruments", done[0], total)
+
+    mc = run_tolerance_monte_carlo(scene, out / "cache", instruments=sizes.instruments,
+                                   cal_count=sizes.tolerance_counts[0],
+                                   test_count=sizes.tolerance_counts[1],
+                                   realizations=sizes.sweep_realizations, workers=workers,
+                                   scheduler=scheduler, spec=PRESET_SPEC,
+                                   progress=instrument_done)
+    flight = dataclasses.replace(flight, tolerance_monte_carlo=mc,
+                                 tolerance_sigma=scene.tolerances.model_dump())
+    step(f"tolerance Monte Carlo ({sizes.instruments} instruments)")
 
     result = summary.Results(
         scene=scene, plan_name=sizes.name, random=random_main, random_deltas=random_deltas,

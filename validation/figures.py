@@ -216,13 +216,14 @@ def error_vs_angle_estimators(experiments: dict[str, Experiment]) -> Figure:
     return fig
 
 
-def monte_carlo_histogram(monte_carlo) -> Figure:
+def monte_carlo_histogram(monte_carlo, population: str = "sensors") -> Figure:
     """Histograms over sensors of the calibrated max error and of the random 3 sigma.
 
     Parameters
     ----------
-    monte_carlo : sequence of :class:`validation.sensors.SensorMonteCarlo`, one per
-        estimator
+    monte_carlo : sequence of :class:`validation.sensors.SensorMonteCarlo` (or
+        :class:`validation.tolerance_mc.ToleranceMonteCarlo`), one per estimator
+    population : what one draw is, for the labels ("sensors", "instruments")
 
     Returns
     -------
@@ -238,11 +239,11 @@ def monte_carlo_histogram(monte_carlo) -> Figure:
         bins = np.linspace(every.min(), every.max(), max(6, n) + 1)   # shared by all
         for k, mc in enumerate(monte_carlo):
             ax.hist(getattr(mc, name), bins=bins, histtype="step", color=f"C{k}",
-                    linewidth=1.5, label=f"{mc.estimator} ({len(getattr(mc, name))} sensors)")
+                    linewidth=1.5, label=f"{mc.estimator} ({len(getattr(mc, name))} {population})")
     ax_max.axvline(PAPER_MAX_ERROR_ARCSEC, color="C3", linestyle="--", label="paper: 2″")
     ax_3s.axvline(3 * PAPER_SIGMA_ARCSEC, color="C3", linestyle="--", label="paper: 1.2″")
-    _style(ax_max, "max error after calibration, whole field [arcsec]", "sensors",
-           "calibrated max error over sensors", legend=True)
-    _style(ax_3s, "3 sigma, random part [arcsec]", "sensors", "random 3 sigma over sensors",
-           legend=True)
+    _style(ax_max, "max error after calibration, whole field [arcsec]", population,
+           f"calibrated max error over {population}", legend=True)
+    _style(ax_3s, "3 sigma, random part [arcsec]", population,
+           f"random 3 sigma over {population}", legend=True)
     return fig

@@ -80,7 +80,8 @@ def figures(fr) -> dict:
 
     figs = {"thermal_sweep.png": thermal_figure(fr.thermal)}
     if fr.tolerance_monte_carlo is not None:
-        figs["tolerance_monte_carlo.png"] = monte_carlo_histogram((fr.tolerance_monte_carlo,))
+        figs["tolerance_monte_carlo.png"] = monte_carlo_histogram((fr.tolerance_monte_carlo,),
+                                                                  "instruments")
     return figs
 
 
@@ -154,17 +155,27 @@ def _tolerances(fr, m) -> list:
     if mc is None:
         return []
     t = m["tolerance_monte_carlo"]
-    rows = tuple((name, _f(share, 2)) for name, share in
-                 sorted(mc.shares.items(), key=lambda kv: -kv[1]))
+    shares = sorted(((k, v) for k, v in mc.shares.items() if k != "remainder"),
+                    key=lambda kv: -kv[1])
+    sigma = fr.tolerance_sigma or {}
+    rows = tuple((name, f"{sigma[name]:g}" if name in sigma else "its own PRNU map and noise",
+                  _f(share, 2)) for name, share in shares)
+    rows += (("remainder (interactions, and the estimators' noise)", "",
+              _f(mc.shares["remainder"], 2)),)
+    n = t["instruments"]
     return [Heading("Assembly tolerances as distributions", 3),
-            Paragraph(f"{t['instruments']} instruments, each drawn from the 1-sigma "
-                      "tolerances of the scene's [tolerances] table, rendered, calibrated "
-                      "on its own sweep and scored on an independent one like the paper's "
-                      f"experiment: max error p50 {_f(t['max_error_p50_arcsec'])}\", p95 "
+            Paragraph(f"{n} instruments, each drawn from the 1-sigma tolerances of the "
+                      "scene's [tolerances] table, rendered, calibrated on its own sweep "
+                      "and scored on an independent one like the paper's experiment: max "
+                      f"error p50 {_f(t['max_error_p50_arcsec'])}\", p95 "
                       f"{_f(t['max_error_p95_arcsec'])}\"; random 3 sigma p50 "
                       f"{_f(t['three_sigma_p50_arcsec'])}\", p95 "
-                      f"{_f(t['three_sigma_p95_arcsec'])}\". The largest share of the max "
-                      f"error's variance: {t['dominant']}."),
-            Table(("tolerance", "share of the variance (first-order)"), rows),
+                      f"{_f(t['three_sigma_p95_arcsec'])}\". Each tolerance's share of the "
+                      "max error's variance is its first-order Sobol' index (given-data "
+                      "bins for the geometric ones, a pick-freeze re-exposure for the sensor: "
+                      "docs/flight.md); at this population they carry noise of order "
+                      f"{1 / n ** 0.5:.1g}. The largest: {t['dominant']}. A calibration made "
+                      "on the instrument as built absorbs most of what its assembly errors "
+                      "do to the image; what is left varies with its sensor and its noise."),
+            Table(("draw", "1 sigma", "share of the variance (first-order)"), rows),
             Image("tolerance_monte_carlo.png")]
-

@@ -21,11 +21,13 @@ NESTED = {"sensor_monte_carlo": {"sensors", "max_error_p50_arcsec", "max_error_p
           "best_estimator": {"name", "sigma_arcsec", "crlb_arcsec", "efficiency"},
           "readings": {"delta", "prnu", "full_well_e"},
           "transfer": {"lab_source", "max_error_arcsec", "self_max_error_arcsec"},
-          "thermal": {"temperatures_c", "max_error_arcsec", "compensated_max_error_arcsec"}}
+          "thermal": {"temperatures_c", "max_error_arcsec", "compensated_max_error_arcsec"},
+          "tolerance_monte_carlo": {"instruments", "max_error_p50_arcsec",
+                                    "max_error_p95_arcsec", "dominant"}}
 FIGURES = ("fig4_output_5arcmin.png", "fig5_output_60arcsec.png", "error_vs_angle.png",
            "error_by_estimator.png", "sensor_monte_carlo.png", "s_curve.png",
            "sigma_vs_delta.png", "efficiency.png", "fixed_error.png", "invariance.png",
-           "asymmetry.png", "thermal_sweep.png")
+           "asymmetry.png", "thermal_sweep.png", "tolerance_monte_carlo.png")
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +78,11 @@ def test_lab_to_flight_in_the_summary(report):
     # +-40 K from the build the housing's 0.9e-3 of scale costs arcsec; compensation helps
     for k in (0, 4):
         assert th["compensated_max_error_arcsec"][k] < th["max_error_arcsec"][k]
+    mc = s["tolerance_monte_carlo"]
+    assert mc["instruments"] >= 20
+    assert 0 < mc["max_error_p50_arcsec"] <= mc["max_error_p95_arcsec"]
+    assert mc["dominant"] in {"sensor", "lens_decentre_um", "lens_tilt_deg", "ccd_tilt_deg",
+                              "ccd_rotation_deg", "defocus_um"}
 
 
 def test_report_in_markdown_and_html_with_the_same_table(report):
