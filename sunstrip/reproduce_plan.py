@@ -45,8 +45,8 @@ FULL = Sizes("full", sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizatio
              tolerance_counts=(901, 450))
 QUICK = Sizes("quick", sweep_spp=64, fixed_spp=1024, s_curve_spp=1024, realizations=500,
               sweep_realizations=2, fine_realizations=20, coupling_grid=21, sensors=8,
-              band_transfer=False, flight_count=301, instruments=20,
-              tolerance_counts=(301, 300))
+              band_transfer=False, flight_count=181, instruments=20,
+              tolerance_counts=(181, 180))
 
 #: Stage angles (deg) of the random-error case, the stray light and the tolerances.
 FIXED_ANGLES_DEG = (-0.8, -0.4, 0.0, 0.4, 0.8)
