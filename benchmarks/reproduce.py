@@ -3,7 +3,10 @@
 Targets: --quick <= 90 s, full <= 10 minutes, on the 2-core machine. Each run is a fresh
 process (the command a user types), timed as a whole.
 
-Usage: python benchmarks/reproduce.py [--quick-only]
+Usage: python benchmarks/reproduce.py [--quick-only] [--keep DIR]
+
+``--keep DIR`` keeps the runs' outputs (DIR/quick, DIR/full) instead of a temporary
+directory, so the benchmark's cold full run is also the run whose numbers are reported.
 """
 
 from __future__ import annotations
@@ -27,8 +30,11 @@ def _time(args: list[str]) -> float:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick-only", action="store_true")
+    p.add_argument("--keep", type=Path, help="keep the outputs here (must not exist)")
     args = p.parse_args(argv)
-    tmp = Path(tempfile.mkdtemp(prefix="sunstrip-repro-"))
+    if args.keep is not None:
+        args.keep.mkdir(parents=True)
+    tmp = args.keep or Path(tempfile.mkdtemp(prefix="sunstrip-repro-"))
     rows = []
     try:
         for mode in (["--quick"], [] if not args.quick_only else None):
@@ -40,7 +46,8 @@ def main(argv=None) -> int:
             rows.append(("reproduce --quick" if mode else "reproduce (full)", cold, warm,
                          90.0 if mode else 600.0))
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if args.keep is None:
+            shutil.rmtree(tmp, ignore_errors=True)
     print("reproduce benchmark (2-core machine, whole command in a fresh process)")
     print(f"{'run':<22}{'cold cache s':>14}{'warm cache s':>14}{'target s':>10}")
     for name, cold, warm, target in rows:

@@ -198,7 +198,7 @@ def dataset_sweeps(src: Path, cal_paths: list[Path], out: Path) -> Sweeps:
     return Sweeps(ux, uy, np.array([scene.sun.au]),
                   {k: v[None] for k, v in err.items()}, {k: v[None] for k, v in flags.items()},
                   scene, {"peak_snr": [snr], "semidiameter_arcsec":
-                          [scene.sun.semidiameter_arcsec]},
+                          [scene.source_semidiameter_arcsec]},
                   {"source": "dataset", "path": str(src), "scene": scene.name,
                    "config_hash": m.config_hash, "detector_hash": rec.detector_hash,
                    "realizations": rec.realizations, "noise_seed": rec.noise_seed,
@@ -251,7 +251,7 @@ def reproduce_sweeps(src: Path, cal_paths: list[Path], realizations: int | None)
                               bias_dn=bias, reference=reference_from_frames(cal_x))
         cal = calibrate_sweep(red, cal_dn, cal_fl, cal_rad, scene.ccd.n_pixels, meta={
             "channel": "x", "config_hash": cal_hash,
-            "semidiameter_arcsec": scene.sun.semidiameter_arcsec})
+            "semidiameter_arcsec": scene.source_semidiameter_arcsec})
         cal_file = None
     rows = []
     for label, path in runs:
@@ -276,7 +276,7 @@ def reproduce_sweeps(src: Path, cal_paths: list[Path], realizations: int | None)
     return Sweeps(ux, uy, np.array([r[0] for r in rows]),
                   {"x": np.stack([r[3] for r in rows])}, {"x": np.stack([r[4] for r in rows])},
                   ref[2], {"peak_snr": [r[5] for r in rows],
-                           "semidiameter_arcsec": [r[2].sun.semidiameter_arcsec for r in rows]},
+                           "semidiameter_arcsec": [r[2].source_semidiameter_arcsec for r in rows]},
                   {"source": "reproduce", "path": str(src), "scene": ref[2].name,
                    "config_hash": ref[6], "detector_hash": detector_hash(ref[2]),
                    "realizations": k, "noise_seed": TEST_SEED,

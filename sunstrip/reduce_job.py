@@ -176,7 +176,7 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
             segment_rad=segment_arcmin * ARCMIN, kind=kind, field=field,
             meta={"source": strips.source, "run": str(out), "channel": channel,
                   "config_hash": strips.manifest_hash,
-                  "semidiameter_arcsec": strips.scene.sun.semidiameter_arcsec})
+                  "semidiameter_arcsec": strips.scene.source_semidiameter_arcsec})
     except ValueError as exc:
         raise DatasetError(f"calibrate {out}: {exc}") from exc
     return cal.to_dict()
@@ -212,8 +212,8 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
     and the lens model. ``field = "untruncated"`` leaves truncated images out.
     """
     if cal is not None:
-        scale = strips.scene.sun.semidiameter_arcsec \
-            / cal.meta.get("semidiameter_arcsec", strips.scene.sun.semidiameter_arcsec)
+        scale = strips.scene.source_semidiameter_arcsec \
+            / cal.meta.get("semidiameter_arcsec", strips.scene.source_semidiameter_arcsec)
         reduction = cal.reduction.for_disc(scale)
     else:
         reduction = _reduction(strips, spec)
