@@ -25,10 +25,11 @@ import numpy as np  # noqa: E402
 
 from scenes.load import load_scene  # noqa: E402
 from sunstrip.datasets import read_json  # noqa: E402
+from sunstrip.reproduce_plan import FULL, QUICK  # noqa: E402
 from sunstrip.tolerance_job import RESULTS, run_tolerance_monte_carlo  # noqa: E402
 
-#: (name, calibration angles, test angles, realizations)
-SIZES = (("quick", 301, 300, 2), ("full", 901, 900, 4))
+#: (name, calibration angles, test angles, realizations): reproduce's two sizes
+SIZES = tuple((sz.name, *sz.tolerance_counts, sz.sweep_realizations) for sz in (QUICK, FULL))
 #: Compared between the runs (not the partner scores: the last instrument's partner is
 #: instrument 0, which differs between the two runs' sizes).
 ARRAYS = ("max_error_arcsec", "three_sigma_arcsec", "max_error_untruncated_arcsec")

@@ -183,12 +183,14 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
         if progress:
             progress(f"tolerance Monte Carlo: {k} of {n} instruments", done[0], total)
 
+    mc_t0 = time.perf_counter()
     mc = run_tolerance_monte_carlo(scene, out / "cache", instruments=sizes.instruments,
                                    cal_count=sizes.tolerance_counts[0],
                                    test_count=sizes.tolerance_counts[1],
                                    realizations=sizes.sweep_realizations, workers=workers,
                                    scheduler=scheduler, spec=PRESET_SPEC,
                                    progress=instrument_done)
+    mc_this_run_s = time.perf_counter() - mc_t0
     flight = dataclasses.replace(flight, tolerance_monte_carlo=mc,
                                  tolerance_sigma=scene.tolerances.model_dump())
     step(f"tolerance Monte Carlo ({sizes.instruments} instruments)")
@@ -204,8 +206,8 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
         fixed_profile=fixed.x[2], threshold_dn=preset_threshold,
         timing=summary.Timing(render_s=sum(v.wall_s for v in r.values()),
                               renders=len(r), cached=sum(v.cached for v in r.values()),
-                              this_run_render_s=render_s,
-                              analysis_s=time.perf_counter() - t0 - render_s))
+                              this_run_render_s=render_s, monte_carlo_s=mc.compute_s,
+                              analysis_s=time.perf_counter() - t0 - render_s - mc_this_run_s))
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())
     atomic_write_bytes(out / "report.html", doc.html.encode())

@@ -14,6 +14,7 @@ same bit for bit either way.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -211,6 +212,9 @@ def run_tolerance_monte_carlo(scene: Scene, cache: Path, *, instruments: int, ca
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
     rows = [records[j] for j in range(instruments)]
-    return tolerance_monte_carlo(insts, tuple(_score(r["score"]) for r in rows),
-                                 tuple(_score(r["partner_score"]) for r in rows),
-                                 estimator=spec.name)
+    mc = tolerance_monte_carlo(insts, tuple(_score(r["score"]) for r in rows),
+                               tuple(_score(r["partner_score"]) for r in rows),
+                               estimator=spec.name)
+    own_s = sum(r.get("meta", {}).get("render_s", 0.0) + r.get("meta", {}).get("score_s", 0.0)
+                for r in rows)
+    return dataclasses.replace(mc, compute_s=float(own_s))

@@ -71,7 +71,10 @@ class Timing:
     render_s : the renders' own wall times (from their manifests, cached or not)
     renders, cached : how many renders the plan has, how many were read from the cache
     this_run_render_s : what rendering (or reading) took in this run
-    analysis_s : exposing, reducing, the cases and the report in this run
+    analysis_s : exposing, reducing, the cases and the report in this run (the tolerance
+        Monte Carlo apart)
+    monte_carlo_s : the tolerance Monte Carlo's instruments, their own render and score
+        times (whenever they were computed)
     """
 
     render_s: float
@@ -79,11 +82,13 @@ class Timing:
     cached: int
     this_run_render_s: float
     analysis_s: float
+    monte_carlo_s: float = 0.0
 
     @property
     def compute_s(self) -> float:
-        """The compute time of the report's numbers: its renders and this analysis."""
-        return self.render_s + self.analysis_s
+        """The compute time of the report's numbers: its renders, the tolerance Monte
+        Carlo's instruments and this analysis."""
+        return self.render_s + self.monte_carlo_s + self.analysis_s
 
 
 @dataclass(frozen=True)
@@ -244,6 +249,7 @@ def build_summary(r: Results) -> dict:
         "timing": {"renders": r.timing.renders, "cached": r.timing.cached,
                    "render_s": round(r.timing.render_s, 2),
                    "this_run_render_s": round(r.timing.this_run_render_s, 2),
+                   "monte_carlo_s": round(r.timing.monte_carlo_s, 2),
                    "analysis_s": round(r.timing.analysis_s, 2)},
     }
     if r.flight is not None:
@@ -370,6 +376,7 @@ def _blocks(r: Results, m: dict) -> list:
     tm = r.timing
     return [Heading(f"sunstrip reproduce: {r.scene.name} ({r.plan_name} run; its numbers "
                     f"took {tm.compute_s:.0f} s to compute: {tm.renders} renders "
-                    f"{tm.render_s:.0f} s, analysis {tm.analysis_s:.0f} s)", 1),
+                    f"{tm.render_s:.0f} s, tolerance Monte Carlo {tm.monte_carlo_s:.0f} s, "
+                    f"analysis {tm.analysis_s:.0f} s)", 1),
             table, *narrative(r, m),
             *(flight_report.blocks(r.flight, m) if r.flight is not None else [])]

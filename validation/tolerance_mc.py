@@ -265,6 +265,8 @@ class ToleranceMonteCarlo:
         sensor and noise seeds (the pick-freeze sample)
     z : (n, 5) the standard-normal draws
     shares : :func:`variance_shares` of the max error
+    compute_s : the instruments' own render and score times (whenever computed; 0 when
+        not recorded)
     """
 
     instruments: tuple[Instrument, ...]
@@ -275,6 +277,7 @@ class ToleranceMonteCarlo:
     partner_max_error_arcsec: np.ndarray
     z: np.ndarray
     shares: dict[str, float]
+    compute_s: float = 0.0
 
     @property
     def dominant(self) -> str | None:
