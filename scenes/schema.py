@@ -16,9 +16,11 @@ import numpy as np
 from pydantic import Field, computed_field, model_validator
 
 from scenes import optics, sun, thermal
+from scenes.assembly import Misalignment, Tolerances
 from scenes.conditions import Source, Thermal
 from scenes.frozen import Frozen as _Frozen
 from scenes.spectra import SUN_TEFF_K
+from scenes.stray import Stray
 from scenes.units import ARCSEC
 
 
@@ -155,98 +157,6 @@ class Spectrum(_Frozen):
             raise ValueError(f"spectrum.stop_nm: {self.stop_nm} must exceed start_nm "
                              f"{self.start_nm}")
         return self
-
-
-class Stray(_Frozen):
-    """Light besides the image, and the CCD's cover window: off, the clean strip.
-
-    ``lens_ghosts``: the lens's two-bounce ghost (reflected at the flat face, then at the
-    curved face, then out), Fresnel-weighted like the image. ``ccd_window``: an N-BK7
-    cover plate above the CCD (the image goes through it; the CCD moves back by its
-    focal shift t (1 - 1/n)). ``window_ghosts``: light reflected by the CCD's surface
-    (specular reflectance ``ccd_reflectance``; bare silicon is ~0.33 in the red) and sent
-    back down by the window's lower or upper face. ``ccd_lens_ghost``: the CCD's
-    specular reflection sent back by the lens's flat face. ``housing``: the box between
-    the lens and the CCD, its walls a ``diffuse`` BSDF of albedo ``housing_reflectance``:
-    the CCD's reflection (specular, and the diffuse part ``ccd_scatter``) scattered once
-    by a wall back onto the array. ``earth_albedo``: the sunlit Earth as an extended
-    Lambertian emitter, radiance albedo x E_sun / pi, a disc of ``earth_radius_deg``
-    centred ``earth_angle_deg`` from the boresight (fixed in the head's frame).
-    """
-
-    lens_ghosts: bool = False
-    ccd_window: bool = False
-    window_thickness_mm: float = Field(0.7, gt=0, le=5)
-    window_gap_mm: float = Field(0.5, gt=0, le=10, description="CCD surface to the plate")
-    window_ghosts: bool = False
-    ccd_reflectance: float = Field(0.3, ge=0, le=1)
-    ccd_lens_ghost: bool = False
-    ccd_scatter: float = Field(0.0, ge=0, le=1, description="diffuse (Lambertian) part of "
-                               "the CCD's reflectance, which reaches the housing walls")
-    housing: bool = False
-    housing_reflectance: float = Field(0.05, ge=0, le=1, description="diffuse albedo of "
-                                       "the walls (black anodising ~0.05)")
-    housing_half_width_mm: float = Field(7.0, gt=0, le=100, description="walls at +-x")
-    earth_albedo: float = Field(0.0, ge=0, le=1, description="Earth's Bond-like albedo; "
-                                "0: no Earth")
-    earth_angle_deg: float = Field(65.0, ge=-180, le=180, description="the Earth's centre "
-                                   "from the boresight, along the measuring axis (+: its "
-                                   "image towards higher pixels)")
-    earth_radius_deg: float = Field(64.3, gt=0, lt=90, description="angular radius (64.3 "
-                                    "deg at 700 km altitude)")
-
-    @model_validator(mode="after")
-    def _window(self) -> Stray:
-        if self.window_ghosts and not self.ccd_window:
-            raise ValueError("stray.window_ghosts: needs stray.ccd_window = true")
-        return self
-
-
-class Misalignment(_Frozen):
-    """Assembly errors of the head (all zero: the nominal sensor).
-
-    The CCD turns about its row's centre, the lens about the centre of its flat face.
-    """
-
-    ccd_tilt_deg: float = Field(0.0, ge=-10, le=10, description="CCD about y (along the row)")
-    ccd_rotation_deg: float = Field(0.0, ge=-10, le=10, description="CCD about the optical axis")
-    lens_decentre_um: float = Field(0.0, ge=-2000, le=2000, description="lens along x")
-    lens_tilt_deg: float = Field(0.0, ge=-10, le=10, description="lens about y")
-
-
-class Tolerances(_Frozen):
-    """1-sigma assembly tolerances of the head, for a Monte Carlo of instruments.
-
-    Each instrument adds a normal draw of these to the scene's own (nominal) values of
-    ``misalignment.*`` and ``ccd.defocus_um`` (:mod:`validation.tolerance_mc`). The
-    defaults are for a precision-machined head; each is a physical reading, never a
-    value tuned to a result:
-
-    * ``lens_decentre_um`` = 10: the lens sits in a lathe-turned seat, which (bore
-      position plus the lens's edge-diameter clearance) holds it to about +-25 um, read
-      as a 2.5-sigma bound.
-    * ``lens_tilt_deg`` = 0.05 (3 arcmin): the seat's shoulder is square to the bore to
-      about 0.01 mm across the 10 mm lens (1 mrad, 3.4'), taken as 1 sigma together
-      with the lens's own wedge.
-    * ``ccd_tilt_deg`` = 0.1 and ``ccd_rotation_deg`` = 0.1: the die's placement in
-      the CCD package (die attach), about +-0.25 deg read as a 2.5-sigma bound; the
-      package registered on its edges in the head adds little to it.
-    * ``defocus_um`` = 10: the CCD's focus is set by shims after a focus measurement,
-      to about 10 um (1 sigma) in the shim steps and the measurement.
-
-    ``sensor_draw``: each instrument also gets its own CCD (PRNU / dark-signal map);
-    ``seed`` keys every draw. The upper bounds keep a 6-sigma draw inside the scene's own
-    bounds for the misalignment and the defocus.
-    """
-
-    lens_decentre_um: float = Field(10.0, ge=0, le=300, description="1 sigma, lens along x")
-    lens_tilt_deg: float = Field(0.05, ge=0, le=1, description="1 sigma, lens about y")
-    ccd_tilt_deg: float = Field(0.1, ge=0, le=1, description="1 sigma, CCD about y")
-    ccd_rotation_deg: float = Field(0.1, ge=0, le=1, description="1 sigma, CCD about the "
-                                    "optical axis")
-    defocus_um: float = Field(10.0, ge=0, le=500, description="1 sigma, CCD along the axis")
-    sensor_draw: bool = Field(True, description="each instrument its own PRNU / dark map")
-    seed: int = Field(0, ge=0, lt=2**63, description="seed of the instruments' draws")
 
 
 class Sweep(_Frozen):

@@ -8,6 +8,7 @@ temperature's and 1 AU's entries are the experiment itself) and runs
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from centroid.registry import EstimatorSpec
@@ -22,6 +23,7 @@ from sunstrip.reproduce_plan import (
     thermal_label,
     transfer_label,
 )
+from sunstrip.tolerance_job import run_tolerance_monte_carlo
 from validation import flight
 from validation.experiment import reference_from_frames
 
@@ -91,3 +93,17 @@ def flight_results(r: dict[str, Render], sizes: Sizes, spec: EstimatorSpec) -> F
     optics = {"lab": optics_at(r[transfer_label("lab")].scene),
               "thermal": {t: optics_at(s.scene) for t, s in tests_t.items()}}
     return FlightResults(tuple(transfers), band, thermal, optics)
+
+
+def with_tolerances(fr: FlightResults, scene, sizes: Sizes, cache, spec: EstimatorSpec, *,
+                    workers: int = 1, scheduler: str | None = None,
+                    progress=None) -> FlightResults:
+    """``fr`` with the tolerance Monte Carlo of ``sizes`` (its instruments cached in
+    ``cache``; in process, or on Dask with ``workers`` > 1 or a ``scheduler``)."""
+    mc = run_tolerance_monte_carlo(scene, cache, instruments=sizes.instruments,
+                                   cal_count=sizes.tolerance_counts[0],
+                                   test_count=sizes.tolerance_counts[1],
+                                   realizations=sizes.sweep_realizations, workers=workers,
+                                   scheduler=scheduler, spec=spec, progress=progress)
+    return dataclasses.replace(fr, tolerance_monte_carlo=mc,
+                               tolerance_sigma=scene.tolerances.model_dump())

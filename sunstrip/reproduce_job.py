@@ -9,7 +9,6 @@ of :mod:`validation.sensors`, and writes ``report.md``, ``report.html``, the fig
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +23,7 @@ from detector.noise import expose_frames
 from render.sun import disc_model
 from scenes.load import load_scene, replace
 from sunstrip.datasets import atomic_write_bytes, atomic_write_json
-from sunstrip.reproduce_flight import flight_results
+from sunstrip.reproduce_flight import flight_results, with_tolerances
 from sunstrip.reproduce_plan import (
     DERIVATIVE_STEP_PX,
     FULL,
@@ -36,7 +35,6 @@ from sunstrip.reproduce_plan import (
     render_requests,
     stray_labels,
 )
-from sunstrip.tolerance_job import run_tolerance_monte_carlo
 from validation import cases, effects, experiment, sensors, summary, tolerances
 from validation.experiment import build_reduction, peaks_above, reference_from_frames
 from validation.two_axis import coupling_study
@@ -184,15 +182,10 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
             progress(f"tolerance Monte Carlo: {k} of {n} instruments", done[0], total)
 
     mc_t0 = time.perf_counter()
-    mc = run_tolerance_monte_carlo(scene, out / "cache", instruments=sizes.instruments,
-                                   cal_count=sizes.tolerance_counts[0],
-                                   test_count=sizes.tolerance_counts[1],
-                                   realizations=sizes.sweep_realizations, workers=workers,
-                                   scheduler=scheduler, spec=PRESET_SPEC,
-                                   progress=instrument_done)
+    flight = with_tolerances(flight, scene, sizes, out / "cache", PRESET_SPEC,
+                             workers=workers, scheduler=scheduler, progress=instrument_done)
     mc_this_run_s = time.perf_counter() - mc_t0
-    flight = dataclasses.replace(flight, tolerance_monte_carlo=mc,
-                                 tolerance_sigma=scene.tolerances.model_dump())
+    mc = flight.tolerance_monte_carlo
     step(f"tolerance Monte Carlo ({sizes.instruments} instruments)")
 
     result = summary.Results(
