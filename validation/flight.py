@@ -42,6 +42,8 @@ TRANSFER_CASES = (
     ("medium", "the medium alone: the Sun, in air", {"source.medium": "air"}),
     ("source", "the source alone: the collimator, in vacuum",
      {k: v for k, v in LAB_SOURCE.items() if k != "source.medium"}),
+    ("solar", "the remedy: a collimator with the Sun's limb darkening, in air",
+     LAB_SOURCE | {"source.profile": "solar"}),
 )
 #: Temperatures of the thermal sweep, and the calibration temperatures of the
 #: compensated table (C).

@@ -30,7 +30,7 @@ def summary(fr) -> dict:
             "untruncated_max_error_arcsec": max(lab.untruncated_arcsec),
             "self_untruncated_max_error_arcsec": max(lab.self_untruncated_arcsec),
             "by_test_arcsec": list(lab.max_error_arcsec),
-            "causes": {t.label: max(t.max_error_arcsec) for t in fr.transfer[1:]},
+            "cases": {t.label: max(t.max_error_arcsec) for t in fr.transfer[1:]},
             "band": None if fr.band_transfer is None else {
                 "max_error_arcsec": max(fr.band_transfer.max_error_arcsec),
                 "self_max_error_arcsec": max(fr.band_transfer.self_max_error_arcsec)}},
@@ -113,6 +113,12 @@ def _transfer(fr, m) -> list:
             f"{_f(o['plate_scale_change_ppm'], 2)} ppm: the air barely shows. The source's "
             "profile changes the shape of every truncated image, and the fit made on it: "
             "that is the transfer error.")
+    remedy = next((tr for tr in fr.transfer if tr.label.startswith("the remedy")), None)
+    if remedy is not None:
+        text += (" A collimator with the Sun's limb darkening and size, in the same air, "
+                 f"transfers at {_f(max(remedy.max_error_arcsec))}\" (in a monochrome render "
+                 "it is the Sun's disc; the band render below shows what its lamp's spectrum "
+                 "would still cost).")
     out = [Heading("Calibration transfer: collimator in air to the Sun in vacuum", 3),
            Paragraph(text),
            Table(("calibrated on", *(f"max error, {x} (\")" for x in lab.tests),
