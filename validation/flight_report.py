@@ -117,8 +117,8 @@ def _transfer(fr, m) -> list:
     if remedy is not None:
         text += (" A collimator with the Sun's limb darkening and size, in the same air, "
                  f"transfers at {_f(max(remedy.max_error_arcsec))}\" (in a monochrome render "
-                 "it is the Sun's disc; the band render below shows what its lamp's spectrum "
-                 "would still cost).")
+                 "it is the Sun's disc, and the lamp's spectrum does not enter; the band "
+                 "transfer below is the uniform collimator's).")
     out = [Heading("Calibration transfer: collimator in air to the Sun in vacuum", 3),
            Paragraph(text),
            Table(("calibrated on", *(f"max error, {x} (\")" for x in lab.tests),
