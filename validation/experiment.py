@@ -189,6 +189,19 @@ def score(cal: StageCalibration, test_dn, test_flags, test_angle_rad, scene: Sce
                       reduction.spec.name)
 
 
+def calibrate_on(cal_dn, cal_flags, cal_angle_rad, scene: Scene, *,
+                 spec: EstimatorSpec | None = None, reference: Reference | None = None,
+                 segment_arcmin: float = 5.0, field: str = "whole") -> StageCalibration:
+    """The calibration an exposed sweep of ``scene`` defines: its fixed threshold (from
+    its peaks), its noise model and template, its tables (the paper's estimator by
+    default)."""
+    bias = scene.detector.bias_dn
+    red = build_reduction(spec or EstimatorSpec(), peaks_above(cal_dn, bias), scene,
+                          bias_dn=bias, reference=reference)
+    return calibrate_sweep(red, cal_dn, cal_flags, cal_angle_rad, scene.ccd.n_pixels,
+                           segment_arcmin=segment_arcmin, field=field)
+
+
 def paper_experiment(cal_dn: np.ndarray, cal_flags: np.ndarray, cal_angle_rad: np.ndarray,
                      test_dn: np.ndarray, test_flags: np.ndarray, test_angle_rad: np.ndarray,
                      scene: Scene, *, spec: EstimatorSpec | None = None,
@@ -204,9 +217,6 @@ def paper_experiment(cal_dn: np.ndarray, cal_flags: np.ndarray, cal_angle_rad: n
     reference : the noise-free template the template fits need
     field : "whole" calibrates and scores every strip; "untruncated" whole images only
     """
-    bias = scene.detector.bias_dn
-    red = build_reduction(spec or EstimatorSpec(), peaks_above(cal_dn, bias), scene,
-                          bias_dn=bias, reference=reference)
-    cal = calibrate_sweep(red, cal_dn, cal_flags, cal_angle_rad, scene.ccd.n_pixels,
-                          segment_arcmin=segment_arcmin, field=field)
+    cal = calibrate_on(cal_dn, cal_flags, cal_angle_rad, scene, spec=spec,
+                       reference=reference, segment_arcmin=segment_arcmin, field=field)
     return score(cal, test_dn, test_flags, test_angle_rad, scene)

@@ -21,13 +21,7 @@ import numpy as np
 
 from centroid.registry import EstimatorSpec, Reference
 from scenes.schema import Scene
-from validation.experiment import (
-    Experiment,
-    build_reduction,
-    calibrate_sweep,
-    peaks_above,
-    score,
-)
+from validation.experiment import Experiment, calibrate_on, score
 
 #: The lab source of the report: a solar simulator's collimator (a uniform disc the size
 #: of the Sun at 1 AU behind a 3000 K tungsten-halogen lamp) in the lab's air (20 C,
@@ -63,10 +57,8 @@ class Sweep:
 
 def calibrate(cal: Sweep, spec: EstimatorSpec, reference: Reference | None):
     """The calibration a sweep defines: its threshold, its template, its tables."""
-    bias = cal.scene.detector.bias_dn
-    red = build_reduction(spec, peaks_above(cal.dn, bias), cal.scene, bias_dn=bias,
-                          reference=reference)
-    return calibrate_sweep(red, cal.dn, cal.flags, cal.angle_rad, cal.scene.ccd.n_pixels)
+    return calibrate_on(cal.dn, cal.flags, cal.angle_rad, cal.scene, spec=spec,
+                        reference=reference)
 
 
 def apply(cal, cal_scene: Scene, test: Sweep) -> Experiment:
