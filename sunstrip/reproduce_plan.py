@@ -95,6 +95,19 @@ class RenderRequest:
                               **dict(self.updates)}, source=f"reproduce {self.label}")
 
 
+def calibration_request(label: str, sw, count: int, updates=()) -> RenderRequest:
+    """A calibration sweep: ``count`` angles over the preset's sweep ``sw``."""
+    return RenderRequest(label, sw.start_deg, sw.stop_deg, count, updates=tuple(updates))
+
+
+def test_request(label: str, sw, count: int, updates=()) -> RenderRequest:
+    """The test sweep of a ``count``-angle calibration: its ``count - 1`` midpoints,
+    render seed + 1."""
+    half = (sw.stop_deg - sw.start_deg) / (count - 1) / 2
+    return RenderRequest(label, sw.start_deg + half, sw.stop_deg - half, count - 1,
+                         seed_offset=1, updates=tuple(updates))
+
+
 def _tag(updates: dict) -> str:
     return "-".join(k.split(".")[-1] for k in sorted(updates))
 
@@ -102,7 +115,6 @@ def _tag(updates: dict) -> str:
 def render_requests(scene: Scene, sizes: Sizes) -> tuple[RenderRequest, ...]:
     """Every render ``reproduce`` needs, in the order it is done."""
     sw = scene.sweep
-    half = (sw.stop_deg - sw.start_deg) / (sw.count - 1) / 2
     px = scene.pixel_angle_arcsec / 3600
     lo, hi, k = FIXED_ANGLES_DEG[0], FIXED_ANGLES_DEG[-1], len(FIXED_ANGLES_DEG)
     h = DERIVATIVE_STEP_PX * px
@@ -110,9 +122,8 @@ def render_requests(scene: Scene, sizes: Sizes) -> tuple[RenderRequest, ...]:
     band = (("spectrum.kind", "band"),)
     m2 = sizes.coupling_grid
     out = [
-        RenderRequest("calibration", sw.start_deg, sw.stop_deg, sw.count),
-        RenderRequest("test", sw.start_deg + half, sw.stop_deg - half, sw.count - 1,
-                      seed_offset=1),
+        calibration_request("calibration", sw, sw.count),
+        test_request("test", sw, sw.count),
         RenderRequest("fixed", lo, hi, k, "fixed", 2),
         RenderRequest("fixed-minus", lo - h, hi - h, k, "fixed", 3),
         RenderRequest("fixed-plus", lo + h, hi + h, k, "fixed", 3),
@@ -132,8 +143,7 @@ def render_requests(scene: Scene, sizes: Sizes) -> tuple[RenderRequest, ...]:
                                  tuple((base_updates | updates).items())))
     out += [RenderRequest(f"sunspot-{f:g}", lo, hi, k, "fixed", 2,
                           (("sun.sunspot_area_fraction", f),)) for f in SUNSPOT_FRACTIONS]
-    out += [RenderRequest(f"test-{name}", sw.start_deg + half, sw.stop_deg - half,
-                          sw.count - 1, seed_offset=1, updates=(("sun.date", day),))
+    out += [test_request(f"test-{name}", sw, sw.count, (("sun.date", day),))
             for name, day in SOLAR_DATES]
     out += [RenderRequest(f"misalign-{label}", lo, hi, k, seed_offset=6,
                           updates=tuple(updates.items()))
@@ -165,15 +175,13 @@ def flight_requests(scene: Scene, sizes: Sizes) -> list[RenderRequest]:
     """
     sw = scene.sweep
     n = sizes.flight_count or sw.count
-    half = (sw.stop_deg - sw.start_deg) / (n - 1) / 2
     build = scene.thermal.temperature_c
 
     def cal(label, updates):
-        return RenderRequest(label, sw.start_deg, sw.stop_deg, n, updates=tuple(updates))
+        return calibration_request(label, sw, n, updates)
 
     def test(label, updates):
-        return RenderRequest(label, sw.start_deg + half, sw.stop_deg - half, n - 1,
-                             seed_offset=1, updates=tuple(updates))
+        return test_request(label, sw, n, updates)
 
     out = []
     if sizes.flight_count is not None:
@@ -188,12 +196,8 @@ def flight_requests(scene: Scene, sizes: Sizes) -> list[RenderRequest]:
             for t in flight.THERMAL_C if t != build]
     if sizes.band_transfer:
         band = (("spectrum.kind", "band"),)
-        out += [RenderRequest("band-calibration", sw.start_deg, sw.stop_deg, sw.count,
-                              updates=band),
-                RenderRequest("band-test", sw.start_deg + half, sw.stop_deg - half,
-                              sw.count - 1, seed_offset=1, updates=band),
-                RenderRequest("band-lab-calibration", sw.start_deg, sw.stop_deg, sw.count,
-                              updates=band + tuple(flight.LAB_SOURCE.items()))]
+        out += [cal("band-calibration", band), test("band-test", band),
+                cal("band-lab-calibration", band + tuple(flight.LAB_SOURCE.items()))]
     return out
 
 
