@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from matplotlib.figure import Figure
 
+from validation.figures import monte_carlo_histogram
 from validation.flight import LAB_SOURCE
 from validation.report import Heading, Image, Paragraph, Table
 
@@ -76,8 +77,6 @@ def thermal_figure(th) -> Figure:
 
 
 def figures(fr) -> dict:
-    from validation.figures import monte_carlo_histogram
-
     figs = {"thermal_sweep.png": thermal_figure(fr.thermal)}
     if fr.tolerance_monte_carlo is not None:
         figs["tolerance_monte_carlo.png"] = monte_carlo_histogram((fr.tolerance_monte_carlo,),

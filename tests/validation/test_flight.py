@@ -6,24 +6,16 @@ import pytest
 from centroid.registry import EstimatorSpec
 from detector.model import conversion
 from detector.noise import expose_frames
-from render.sun import disc_model
 from scenes.load import load_scene, replace
 from validation import flight
 from validation.experiment import reference_from_frames
-from validation.profile import ideal_lens_strip
+from validation.trade import analytic_strips
 
 SPEC = EstimatorSpec(name="truncation_aware")
 
 
-def _strips(scene, angle):
-    d = disc_model(scene)
-    f_mm = scene.lens.focal_length_mm
-    return np.stack([ideal_lens_strip(
-        n_pixels=scene.ccd.n_pixels, pitch_mm=scene.ccd.pitch_um * 1e-3, focal_length_mm=f_mm,
-        aperture_mm=scene.lens.aperture_mm, transmittance=0.918,
-        central_radiance=d.central_radiance, semidiameter_rad=d.semidiameter_rad,
-        coeffs=d.limb_coefficients, image_centre_mm=f_mm * np.tan(a))
-        for a in angle]).astype(np.float32)
+#: Closed-form strips behind an ideal lens, of the scene's source (the Sun or a collimator).
+_strips = analytic_strips
 
 
 def _sweep(scene, angle, seed):
