@@ -386,9 +386,9 @@ def _mounting(text: str) -> tuple[float, float, float]:
         values = tuple(float(v) for v in text.split(","))
         if len(values) != 3 or not all(abs(v) < 1e4 for v in values):
             raise ValueError
-    except ValueError:
+    except ValueError as exc:
         raise UsageError(f"--mounting-deg: {text!r} is not three angles A1,A2,A3 in "
-                         "degrees") from None
+                         "degrees") from exc
     return values
 
 
@@ -432,7 +432,7 @@ def error_model(
                                mounting_seq=mounting_seq, cross_half_field_deg=cross_field_deg,
                                realizations=realizations)
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(str(exc)) from exc
     model, notes = run_error_model(source, list(cal or []), out, fmt=fmt, options=options)
     axes = ", ".join(
         f"{name}: field {a['field_deg'][0]:.3f}..{a['field_deg'][1]:.3f} deg, sigma "

@@ -100,7 +100,7 @@ class ModelOptions:
         try:
             check_rotation(dcm_from_euler(self.mounting_euler_deg, self.mounting_seq))
         except ValueError as exc:
-            raise ValueError(f"--mounting-seq: {exc}") from None
+            raise ValueError(f"--mounting-seq: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -294,7 +294,7 @@ def assemble(sw: Sweeps, options: ModelOptions) -> dict:
                                    sigma_bin_deg=options.sigma_bin_deg,
                                    quantisation_arcsec=options.quantisation_arcsec)
         except ValueError as exc:
-            raise DatasetError(f"{sw.provenance['path']}: {exc}") from None
+            raise DatasetError(f"{sw.provenance['path']}: {exc}") from exc
     cross = None
     if len(axes) == 1:
         lo, hi = axes["x"]["field_deg"]

@@ -216,7 +216,7 @@ def parse_model(data: Any, source: str | Path = "model") -> ErrorModel:
     try:
         return ErrorModel.model_validate(data)
     except ValidationError as exc:
-        raise DatasetError(f"{source}: {_one_line(exc)}") from None
+        raise DatasetError(f"{source}: {_one_line(exc)}") from exc
 
 
 def load_model(path: str | Path) -> ErrorModel:
