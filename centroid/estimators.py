@@ -22,6 +22,12 @@ class StripFlag(enum.IntFlag):
 
 
 NO_SUN, TRUNCATED, SATURATED, NON_FINITE = StripFlag
+
+#: What counts as the image: the pixels above this fraction of its peak. A diffracted
+#: image's wings (5e-3 of the peak a pixel beyond the limb, falling as 1/x^2 over the
+#: whole array) never reach it, so a noise-free image touches an end of the array only
+#: where its body does, and its centroid above it is the body's.
+IMAGE_FRACTION = 0.01
 #: The default threshold v_g: 10 % of the peak above bias (the paper gives no value; at
 #: 10 % the image covers the paper's "thirty-odd" pixels).
 DEFAULT_THRESHOLD_FRACTION = 0.1

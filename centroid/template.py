@@ -23,6 +23,11 @@ from centroid.estimators import NO_SUN, TRUNCATED, Estimate, threshold_centroid
 #: (a closed-form profile is reproduced within 1e-3 of its peak, a test) while ~450
 #: samples of a 901-frame sweep fall between two knots and average the render noise.
 TEMPLATE_KNOT_PX = 0.2
+#: The template spans the offsets where a strip is above this fraction of its peak (plus
+#: two pixels): a diffracted image's wings, 1/x^2 over the whole array, fall below it
+#: within about four pixels of the limb; a spline out to the array's ends would have too
+#: few samples between its far knots.
+TEMPLATE_FLOOR = 1e-3
 #: Step (pixels) of the lookup table a template is evaluated on.
 LOOKUP_STEP_PX = 0.005
 #: Gauss-Newton iterations of a fit, and the largest step one may take (pixels).
@@ -125,7 +130,8 @@ def template_from_strips(strips: np.ndarray, centre_px: np.ndarray, *,
     frames at many sub-pixel phases fill the curve. Normalising by each strip's sum
     removes the slow change of the flux with angle; the least-squares spline averages the
     render noise of the samples between two knots. The spline spans the offsets where
-    any strip has signal, plus two pixels, and is scaled to unit peak. Where the frames'
+    any strip has signal above :data:`TEMPLATE_FLOOR` of the peak, plus two pixels, and
+    is scaled to unit peak. Where the frames'
     sub-pixel phases leave a gap wider than the knot spacing (a coarse sweep, or a
     two-axis grid whose other axis does not move the image), the knots are spread to 1.5
     times the gap; past a pixel there is no template (ValueError).
@@ -142,7 +148,7 @@ def template_from_strips(strips: np.ndarray, centre_px: np.ndarray, *,
                          "profile; render a finer or a denser sweep")
     s = (np.arange(n)[None, :] - centre_px[:, None]).ravel()
     v = (strips / strips.sum(axis=-1, keepdims=True)).ravel()
-    lit = np.abs(s[v > 1e-6 * v.max()])
+    lit = np.abs(s[v > TEMPLATE_FLOOR * v.max()])
     half = min(np.ceil(lit.max()) + 2.0, np.floor(np.abs(s).max()))
     keep = np.abs(s) <= half
     order = np.argsort(s[keep], kind="stable")

@@ -171,21 +171,49 @@ class FixedPattern:
     dark_e: np.ndarray
 
 
+def prnu_structure(detector: Detector, n_pixels: int) -> np.ndarray | None:
+    """The PRNU map's fixed structure, (n_pixels,) float64, or None (``"white"``).
+
+    Notes
+    -----
+    With i = 0 .. n - 1 the pixel index, o_i = +1/2 for odd i and -1/2 for even i, and
+    u_i = i / (n - 1) - 1/2 (-1/2 at the first pixel, +1/2 at the last), the structure is
+    G_i = (1 + epsilon o_i) (1 + gamma u_i): epsilon = ``prnu_odd_even_fraction`` (the
+    odd pixels' gain minus the even ones', over the mean) and gamma =
+    ``prnu_gradient_fraction`` (the last pixel's minus the first's), each 0 unless
+    ``prnu_pattern`` names it (:mod:`scenes.ccd_pattern`). Each factor has unit mean over
+    an even number of pixels; their product's mean is 1 + epsilon gamma / (4 (n - 1)).
+    """
+    if detector.prnu_pattern == "white":
+        return None
+    i = np.arange(n_pixels, dtype=np.float64)
+    odd_even = np.where(i % 2 == 1, 0.5, -0.5)
+    ramp = i / max(n_pixels - 1, 1) - 0.5
+    return (1.0 + detector.prnu_odd_even_fraction * odd_even) \
+        * (1.0 + detector.prnu_gradient_fraction * ramp)
+
+
 def fixed_pattern(detector: Detector, n_pixels: int, channel: int = 0) -> FixedPattern:
     """Draw the sensor's PRNU and dark-signal maps from ``detector.sensor_seed``.
 
     Notes
     -----
-    PRNU_i = 1 + s_p z_i and D_i = I_d t (1 + s_d z'_i), s_p from :func:`prnu_sigma`,
-    z, z' standard normal from ``SeedSequence(sensor_seed, (3,))``, clipped at 0. The
-    PRNU draws come first, so changing the dark parameters leaves the PRNU map as it
-    was. A two-axis head's y channel (``channel = 1``) is another CCD:
-    ``SeedSequence(sensor_seed, (3, 1))``.
+    PRNU_i = G_i max(0, 1 + s_p z_i) and D_i = I_d t max(0, 1 + s_d z'_i), s_p from
+    :func:`prnu_sigma`, G_i the fixed structure of :func:`prnu_structure` (1 for
+    ``prnu_pattern = "white"``, the default: then the map is exactly what it was before
+    the structure existed), z, z' standard normal from
+    ``SeedSequence(sensor_seed, (3,))``. The PRNU draws come first, so changing the dark
+    parameters leaves the PRNU map as it was, and the structure draws nothing. A two-axis
+    head's y channel (``channel = 1``) is another CCD of the same type (the same
+    structure): ``SeedSequence(sensor_seed, (3, 1))``.
     """
     key = (3, channel) if channel else (3,)
     rng = np.random.default_rng(np.random.SeedSequence(detector.sensor_seed, spawn_key=key))
     sigma = prnu_sigma(detector, n_pixels)
     prnu = np.clip(1.0 + sigma * rng.standard_normal(n_pixels), 0.0, None)
+    structure = prnu_structure(detector, n_pixels)
+    if structure is not None:
+        prnu = prnu * structure
     mean_dark = detector.dark_current_e_per_s * detector.exposure_time_ms * 1e-3
     dark = mean_dark * np.clip(1.0 + detector.dark_nonuniformity_sigma
                                * rng.standard_normal(n_pixels), 0.0, None)

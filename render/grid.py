@@ -98,18 +98,30 @@ class GridImage:
         Supplies the lens mesh, the stop, the CCD and the disc.
     settings : scenes.schema.Render
         ``aperture_nodes``, ``chord_nodes``, ``disc_steps``.
+    bins_per_pixel, margin_pixels : int
+        The image's bins: each pixel cut into ``bins_per_pixel`` equal bins, and
+        ``margin_pixels`` pixels' worth of them beyond each end of the array (the
+        diffraction's fine image, :mod:`render.diffraction`); 1 and 0 give the pixels.
+    centroids : bool
+        Land each direction's power at its rays' mean landing over the aperture (the
+        weighted mean over the aperture nodes) instead of spreading it where each lands:
+        the image that :mod:`render.diffraction` convolves with the wave's LSF.
     """
 
-    def __init__(self, tracer, settings: Render):
+    def __init__(self, tracer, settings: Render, bins_per_pixel: int = 1,
+                 margin_pixels: int = 0, centroids: bool = False):
         mi = mitsuba()
         s = tracer.setup
         self.tracer = tracer
+        self.centroids = centroids
+        self.n_bins = (s.n_pixels + 2 * margin_pixels) * bins_per_pixel
+        self.bin_mm = s.pitch_mm / bins_per_pixel
         self.grid = disc_grid(disc_weight(s.disc), settings.aperture_nodes,
                               settings.chord_nodes, settings.disc_steps, **spot_gap(s.disc))
         gr = self.grid
         self.steps = len(gr.psi) - 1
         self.dpsi = float(gr.psi[1] - gr.psi[0])
-        self.span = footprint_pixels(gr, s.geom.vertex_z_mm, s.disc.tan_radius, s.pitch_mm)
+        self.span = footprint_pixels(gr, s.geom.vertex_z_mm, s.disc.tan_radius, self.bin_mm)
         # per-sweep tables, gathered by index (no per-frame Python scalar in a kernel)
         self._a = mi.Float(gr.a.astype(np.float32))
         self._aw = mi.Float(gr.a_weight.astype(np.float32))
@@ -132,7 +144,8 @@ class GridImage:
         return self.grid.rays_per_frame + 3 * self.grid.v.size
 
     def power(self, frames: np.ndarray) -> np.ndarray:
-        """Power per unit band length in each pixel, (n * n_pixels + 1,) float64.
+        """Power per unit band length in each bin, (n * n_bins + 1,) float64 (the bins are
+        the pixels unless the image was made finer, :attr:`n_bins`).
 
         ``frames`` (n, 9) holds each frame's disc centre and tangent basis
         (:func:`render.sun.sun_frames`); the last entry is what falls off the array.
@@ -143,16 +156,17 @@ class GridImage:
             A disc step's image touched more pixels than the footprint allows for
             (:func:`footprint_pixels`): raise ``render.disc_steps``.
         """
-        s = self.tracer.setup
         n = len(frames)
         frame_buf = mitsuba().Float(frames.astype(np.float32).ravel())
         x, g, live = self._rays(frame_buf, n, self._clear_aperture(frame_buf, n))
+        if self.centroids:
+            x, g, live = self._mean_landing(x, g, live, n)
         index, weight, widest = self._footprint(x, g, live, n)
         if widest > self.span:
             raise RuntimeError(f"render.disc_steps: one disc step's image spans {widest} "
-                               f"pixels (at most {self.span} allowed); raise disc_steps")
-        index = np.minimum(index, n * s.n_pixels)
-        return np.bincount(index, weights=weight, minlength=n * s.n_pixels + 1)
+                               f"bins (at most {self.span} allowed); raise disc_steps")
+        index = np.minimum(index, n * self.n_bins)
+        return np.bincount(index, weights=weight, minlength=n * self.n_bins + 1)
 
     def _directions(self, frame_buf, f, j, jk):
         """Propagation directions k (from the Sun) of grid points (frame, psi_j, chord jk)."""
@@ -173,25 +187,11 @@ class GridImage:
         return x, transmittance, active & forward & (transmittance > 0)
 
     def _clear_aperture(self, frame_buf, n_frames: int):
-        """Each direction's clear stretch of the aperture: (lo, hi) pairs (mm), interleaved.
-
-        Notes
-        -----
-        A direction's rays that get through the lens (neither an edge nor a cap, nor the
-        window's sides) form one interval of the stop's coordinate a (a convex lens).
-        Where a ray just inside an end of the stop is lost (a tilted lens vignettes at
-        its rim), the interval's end is found by bisection between it and the stop's
-        centre (:data:`BISECTIONS` halvings, D / 2^21 for D = 10 mm) on those directions
-        alone; the aperture's Gauss rule is then mapped onto the interval, so the
-        integrand it sees stays smooth. A direction whose central ray is lost counts as
-        dark. (Each halving is its own kernel launch, not a symbolic loop: once, a
-        symbolic loop around the lens trace failed to compile in Dr.Jit 1.5, its LLVM IR
-        defining one callable twice; it did not happen again, but the loop is gone.)
-        """
+        """Each grid direction's clear stretch of the aperture: (lo, hi) pairs (mm),
+        interleaved (:func:`clear_bounds`)."""
         mi = mitsuba()
         import drjit as dr
 
-        g = self.tracer.setup.geom
         n_v, nodes = self.grid.v.shape[1], self.steps + 1
         lane = dr.arange(mi.UInt32, n_frames * nodes * n_v * 2)
         q = lane // 2                                   # (frame, psi_j, chord) direction
@@ -199,24 +199,7 @@ class GridImage:
         f = q // (nodes * n_v)
         jk = q - f * (nodes * n_v)
         k = self._directions(frame_buf, f, jk // n_v, jk)
-        end = side * (0.5 * g.aperture_mm * (1.0 - END_INSET))
-        end_ok = self._land(k, end)[2]
-        centre_ok = self._land(k, mi.Float(0.0))[2]
-        bound = dr.select(end_ok, side * (0.5 * g.aperture_mm), 0.0)
-        dr.eval(bound, end_ok, centre_ok)
-        clipped = dr.compress(~end_ok & centre_ok)      # the vignetted ends, in lane order
-        if len(clipped):
-            kc = mi.Vector3f([dr.gather(mi.Float, c, clipped) for c in (k.x, k.y, k.z)])
-            live, dead = mi.Float(0.0) * dr.gather(mi.Float, side, clipped), \
-                dr.gather(mi.Float, end, clipped)
-            for _ in range(BISECTIONS):
-                mid = 0.5 * (live + dead)
-                ok = self._land(kc, mid)[2]
-                live, dead = dr.select(ok, mid, live), dr.select(ok, dead, mid)
-                dr.eval(live, dead)
-            dr.scatter(bound, 0.5 * (live + dead), clipped)
-            dr.eval(bound)
-        return bound
+        return clear_bounds(self._land, k, side, 0.5 * self.tracer.setup.geom.aperture_mm)
 
     def _rays(self, frame_buf, n_frames: int, bounds):
         """Trace every grid ray of a batch: landing x (mm), weight per unit psi, live."""
@@ -246,6 +229,26 @@ class GridImage:
         dr.eval(x, g, active)
         return x, g, active
 
+    @property
+    def lines(self) -> int:
+        """Polylines across the disc per frame: one per chord node with :attr:`centroids`,
+        else one per aperture node and chord node."""
+        return self.grid.v.shape[1] if self.centroids else self.grid.lines
+
+    def _mean_landing(self, x, g, live, n_frames: int):
+        """Each direction's rays collapsed onto their weighted mean landing and summed
+        weight (a line per chord node; Gauss's rule over the aperture integrates the
+        landing's polynomial in a exactly to degree 2 n - 1)."""
+        mi = mitsuba()
+
+        n_a, n_v, nodes = self.grid.a.size, self.grid.v.shape[1], self.steps + 1
+        shape = (n_frames, n_a, n_v, nodes)
+        xs, gs = x.numpy().astype(float).reshape(shape), g.numpy().astype(float).reshape(shape)
+        total = gs.sum(1)
+        mean = np.divide((gs * xs).sum(1), total, out=np.zeros_like(total), where=total > 0)
+        return mi.Float(mean.ravel().astype(np.float32)), \
+            mi.Float(total.ravel().astype(np.float32)), mi.Bool(total.ravel() > 0)
+
     def _footprint(self, x, g, live, n_frames: int):
         """Each disc step's power spread over the pixels its image covers.
 
@@ -257,21 +260,20 @@ class GridImage:
         mi = mitsuba()
         import drjit as dr
 
-        s = self.tracer.setup
         st = self._steps(x, g, live, n_frames)
-        half = 0.5 * s.n_pixels
-        first = mi.Int32(dr.floor(st.lo / s.pitch_mm + half))
-        widest = mi.Int32(dr.floor(st.hi / s.pitch_mm + half)) - first + 1
+        half, n_bins, width = 0.5 * self.n_bins, self.n_bins, self.bin_mm
+        first = mi.Int32(dr.floor(st.lo / width + half))
+        widest = mi.Int32(dr.floor(st.hi / width + half)) - first + 1
         below_prev = mi.Float(0.0)
         index, weight = [], []
         for k in range(self.span):
             below = mi.Float(1.0)
             if k < self.span - 1:
-                below = _share_below(st, (mi.Float(first + (k + 1)) - half) * s.pitch_mm,
+                below = _share_below(st, (mi.Float(first + (k + 1)) - half) * width,
                                      self.dpsi)
             pix = first + k
-            on = (pix >= 0) & (pix < s.n_pixels) & (st.ok0 | st.ok1)
-            index.append(dr.select(on, st.frame * s.n_pixels + mi.UInt32(pix), OFF_ARRAY))
+            on = (pix >= 0) & (pix < n_bins) & (st.ok0 | st.ok1)
+            index.append(dr.select(on, st.frame * n_bins + mi.UInt32(pix), OFF_ARRAY))
             weight.append(st.power * (below - below_prev))
             below_prev = below
         most = dr.max(dr.select(st.ok0 | st.ok1, widest, 0))
@@ -285,7 +287,7 @@ class GridImage:
         mi = mitsuba()
         import drjit as dr
 
-        lines, steps, nodes = self.grid.lines, self.steps, self.steps + 1
+        lines, steps, nodes = self.lines, self.steps, self.steps + 1
         q = dr.arange(mi.UInt32, n_frames * lines * steps)
         fl = q // steps                          # frame * lines + line
         j = q - fl * steps
@@ -300,6 +302,56 @@ class GridImage:
                     p0=dr.gather(mi.Float, self._px, j), p1=dr.gather(mi.Float, self._px, j + 1),
                     psi0=dr.gather(mi.Float, self._psi, j),
                     power=(g0 + g1) * dr.gather(mi.Float, self._scale, j), frame=fl // lines)
+
+
+def clear_bounds(land, k, side, half_mm: float):
+    """The clear stretch of the aperture stop of directions k: one end per lane (mm).
+
+    Parameters
+    ----------
+    land : callable(k, a) -> (x, transmittance, live)
+        The image's ray trace (:meth:`GridImage._land`).
+    k : Dr.Jit Vector3f
+        One propagation direction per lane (each direction in two lanes, its two ends).
+    side : Dr.Jit Float
+        -1 for the lane's low end, +1 for its high end.
+    half_mm : float
+        Half the stop's width.
+
+    Notes
+    -----
+    A direction's rays that get through the lens (neither an edge nor a cap, nor the
+    window's sides) form one interval of the stop's coordinate a (a convex lens).
+    Where a ray just inside an end of the stop is lost (a tilted lens vignettes at
+    its rim), the interval's end is found by bisection between it and the stop's
+    centre (:data:`BISECTIONS` halvings, D / 2^21 for D = 10 mm) on those directions
+    alone; the aperture's Gauss rule is then mapped onto the interval, so the
+    integrand it sees stays smooth. A direction whose central ray is lost counts as
+    dark. (Each halving is its own kernel launch, not a symbolic loop: once, a
+    symbolic loop around the lens trace failed to compile in Dr.Jit 1.5, its LLVM IR
+    defining one callable twice; it did not happen again, but the loop is gone.)
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    end = side * (half_mm * (1.0 - END_INSET))
+    end_ok = land(k, end)[2]
+    centre_ok = land(k, mi.Float(0.0))[2]
+    bound = dr.select(end_ok, side * half_mm, 0.0)
+    dr.eval(bound, end_ok, centre_ok)
+    clipped = dr.compress(~end_ok & centre_ok)      # the vignetted ends, in lane order
+    if len(clipped):
+        kc = mi.Vector3f([dr.gather(mi.Float, c, clipped) for c in (k.x, k.y, k.z)])
+        live, dead = mi.Float(0.0) * dr.gather(mi.Float, side, clipped), \
+            dr.gather(mi.Float, end, clipped)
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (live + dead)
+            ok = land(kc, mid)[2]
+            live, dead = dr.select(ok, mid, live), dr.select(ok, dead, mid)
+            dr.eval(live, dead)
+        dr.scatter(bound, 0.5 * (live + dead), clipped)
+        dr.eval(bound)
+    return bound
 
 
 class Step(NamedTuple):

@@ -149,7 +149,7 @@ def stock_scene(scene: Scene, max_angle_rad: float):
         "sensor": {
             "type": "ccd_row",
             "n_pixels": scene.ccd.n_pixels,
-            "pitch_mm": scene.ccd.pitch_um * 1e-3,
+            "pitch_mm": scene.operating_pitch_um * 1e-3,
             "lens_z_mm": scene.operating_ccd_distance_mm,
             "aperture_mm": scene.lens.aperture_mm,
             "semidiameter_rad": model.semidiameter_rad,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from render.diffraction import WaveImage
 from render.grid import OFF_ARRAY, GridImage
 from render.lens import (
     LensGeometry,
@@ -110,7 +111,7 @@ class StripTracer:
         self.setup = TracerSetup(
             geom=lens_geometry(scene, segments), disc=disc_model(scene),
             index=scene.operating_index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
-            pitch_mm=scene.ccd.pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
+            pitch_mm=scene.operating_pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
             seed=scene.render.seed if seed is None else seed,
             ccd_tilt_rad=float(np.deg2rad(scene.misalignment.ccd_tilt_deg)),
             ccd_rotation_rad=float(np.deg2rad(scene.misalignment.ccd_rotation_deg)),
@@ -138,7 +139,11 @@ class StripTracer:
         self.earth = earth_constants(scene, self.setup) if stray.earth_albedo > 0 else None
         self.integrator = integrator or scene.render.integrator
         self.image = None                   # the deterministic image, if it is the integrator
-        if self.integrator == "deterministic":
+        if self.integrator == "deterministic" and scene.render.diffracts:
+            lam = scene.sun.wavelength_nm
+            self.image = WaveImage(self, scene.render, float(
+                lam * 1e-6 / scene.source.medium_index(lam)))
+        elif self.integrator == "deterministic":
             self.image = GridImage(self, scene.render)
         elif self.integrator != "stochastic":
             raise ValueError(f"integrator {self.integrator!r}: deterministic or stochastic")

@@ -88,10 +88,11 @@ class Thermal(_Frozen):
     """The sensor's temperature, against the reference temperature of its build.
 
     At ``temperature_c`` the housing (``housing_material``) between the lens's flat face
-    and the CCD and the lens itself have expanded, the glass's index has moved by
-    Schott's dn/dT and the dark current by Janesick's law (:mod:`scenes.thermal`). The
-    sensor was focused and its lens cut at ``reference_temperature_c``; the detector's
-    ``dark_current_e_per_s`` is its value there.
+    and the CCD, the lens itself and the CCD's die (its pitch) have expanded, the
+    glass's index has moved by Schott's dn/dT and the dark current by Janesick's law
+    (:mod:`scenes.thermal`). The sensor was focused and its lens cut at
+    ``reference_temperature_c``; the detector's ``dark_current_e_per_s`` is its value
+    there.
     """
 
     temperature_c: float = Field(thermal.REFERENCE_C, ge=-60, le=100)
@@ -107,4 +108,10 @@ class Thermal(_Frozen):
     def housing_scale(self) -> float:
         """Length of the housing relative to its build: 1 + alpha_housing dT."""
         return 1.0 + thermal.HOUSING_CTE_PER_K[self.housing_material] * self.delta_k
+
+    @property
+    def die_scale(self) -> float:
+        """Length of the CCD's silicon die (its pixel pitch) relative to its build:
+        1 + alpha_Si dT (:data:`scenes.thermal.SILICON_CTE_PER_K`)."""
+        return 1.0 + thermal.SILICON_CTE_PER_K * self.delta_k
 

@@ -44,3 +44,17 @@ def plate_scale_change(scene: Scene) -> float:
     now = scene.operating_ccd_distance_mm \
         + lens.center_thickness_mm * s / scene.operating_index_at(lam)
     return now / built - 1.0
+
+
+def pixel_scale_change(scene: Scene) -> float:
+    """Relative change of the image scale in pixels from the build point (dimensionless).
+
+    Notes
+    -----
+    The image scale in mm (:func:`plate_scale_change`) over the pitch: the die grows by
+    1 + alpha_Si dT (:attr:`scenes.schema.Scene.operating_pitch_um`), so
+    (1 + plate_scale_change) / (1 + alpha_Si dT) - 1; for an aluminium housing the die
+    takes back about alpha_Si / alpha_housing = 11 % of the housing's effect.
+    """
+    return (1.0 + plate_scale_change(scene)) * scene.ccd.pitch_um / scene.operating_pitch_um \
+        - 1.0

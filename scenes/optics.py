@@ -39,10 +39,17 @@ def sellmeier_index(wavelength_nm, b=N_BK7_B, c_um2=N_BK7_C_UM2):
     return np.sqrt(n2)
 
 
-def glass_index(glass: str, wavelength_nm, ext_index: float = 1.0):
-    """Index of a named glass relative to the surrounding medium (dimensionless)."""
+def glass_index(glass: str, wavelength_nm, ext_index: float = 1.0, melt_offset: float = 0.0):
+    """Index of a named glass relative to the surrounding medium (dimensionless).
+
+    Notes
+    -----
+    n_rel = (n_Sellmeier(lambda) + Delta n_melt) / n_medium: a melt's deviation from the
+    catalogue, Delta n_melt, taken as the same at every wavelength (the Abbe number's
+    standard tolerance, +-0.8 %, would move n(700 nm) - n_d by up to 3e-5: left out).
+    """
     b, c = GLASSES[glass]
-    return sellmeier_index(wavelength_nm, b, c) / ext_index
+    return (sellmeier_index(wavelength_nm, b, c) + melt_offset) / ext_index
 
 
 def plano_convex_radius_mm(focal_length_mm: float, index: float) -> float:

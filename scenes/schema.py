@@ -17,6 +17,7 @@ from pydantic import Field, computed_field, model_validator
 
 from scenes import optics, sun, thermal
 from scenes.assembly import Misalignment, Tolerances
+from scenes.ccd_pattern import PrnuPattern
 from scenes.conditions import Source, Thermal
 from scenes.frozen import Frozen as _Frozen
 from scenes.spectra import SUN_TEFF_K
@@ -37,12 +38,15 @@ class Lens(_Frozen):
     length_mm: float = Field(gt=0, le=10_000, description="extent along the cylinder axis (y)")
     segments: int = Field(ge=64, le=4096, description="mesh facets across the aperture")
     ext_index: float = Field(1.0, ge=1.0, lt=1.1, description="index of the surrounding medium")
+    melt_index_offset: float = Field(0.0, ge=-0.01, le=0.01, description="the melt's n_d "
+                                     "minus the catalogue's; R = f (n - 1) at the melt's n")
 
     @computed_field
     @cached_property
     def design_index(self) -> float:
         """Glass index relative to the surrounding medium at the design wavelength."""
-        return float(optics.glass_index(self.glass, self.design_wavelength_nm, self.ext_index))
+        return float(optics.glass_index(self.glass, self.design_wavelength_nm, self.ext_index,
+                                        self.melt_index_offset))
 
     @computed_field
     @cached_property
@@ -69,7 +73,8 @@ class Lens(_Frozen):
 
     def index_at(self, wavelength_nm: float) -> float:
         """Glass index relative to the surrounding medium at ``wavelength_nm``."""
-        return float(optics.glass_index(self.glass, wavelength_nm, self.ext_index))
+        return float(optics.glass_index(self.glass, wavelength_nm, self.ext_index,
+                                        self.melt_index_offset))
 
 
 class Ccd(_Frozen):
@@ -205,9 +210,18 @@ class Render(_Frozen):
     whatever stays Monte Carlo: the stray-light programs always, and the image too with
     ``integrator = "stochastic"`` (the Sobol' light tracer, kept as a cross-check).
     ``seed`` seeds the Monte Carlo paths; the deterministic image does not use it.
+
+    ``diffraction`` (default: on with the deterministic integrator) forms the image by
+    wave optics (:mod:`render.diffraction`): the chief-ray image of the disc convolved
+    with each frame's line-spread function, the lens's aberrations in its wave, at the
+    render's wavelength (each sample's in a band). ``false`` gives the geometric image
+    (rays alone), ``aperture_nodes`` rays across the aperture; the stochastic integrator
+    is geometric only.
     """
 
     integrator: Literal["deterministic", "stochastic"] = "deterministic"
+    diffraction: bool | None = Field(None, description="wave optics in the image (default: "
+                                     "on with the deterministic integrator)")
     spp: int = Field(ge=1, le=1_000_000, description="Monte Carlo light paths per frame / "
                      "n_pixels (stray light; the image with the stochastic integrator)")
     seed: int = Field(0, ge=0, lt=2**63)
@@ -219,8 +233,20 @@ class Render(_Frozen):
     disc_steps: int = Field(256, ge=8, le=65_536, description="steps across the disc along "
                             "the measuring axis (deterministic integrator)")
 
+    @model_validator(mode="after")
+    def _wave_needs_grid(self) -> Render:
+        if self.diffraction and self.integrator == "stochastic":
+            raise ValueError("render.diffraction: needs integrator = 'deterministic' (the "
+                             "stochastic integrator is geometric)")
+        return self
 
-class Detector(_Frozen):
+    @property
+    def diffracts(self) -> bool:
+        """Whether the image is formed by wave optics (:mod:`render.diffraction`)."""
+        return self.integrator == "deterministic" and self.diffraction is not False
+
+
+class Detector(PrnuPattern):
     """The CCD's conversion of irradiance into DN: electrons, noise, full well, ADC.
 
     ``noise_model = "physical"``: shot noise (Gaussian with variance = mean, or exact
@@ -234,7 +260,8 @@ class Detector(_Frozen):
     ``prnu_fraction`` is a datasheet's PRNU figure, read by ``prnu_reading``: the relative
     rms of the map (``"sigma"``), the median sensor's max |x - mean| / mean over the array
     (``"max_deviation"``) or its peak-to-peak range (``"peak_to_peak"``);
-    :func:`detector.model.prnu_sigma` turns it into the map's rms.
+    :func:`detector.model.prnu_sigma` turns it into the map's rms; ``prnu_pattern`` adds
+    structure to it (odd / even pixels, a gradient: :mod:`scenes.ccd_pattern`).
     """
 
     noise_model: Literal["physical", "paper"] = "physical"
@@ -350,19 +377,26 @@ class Scene(_Frozen):
         """
         return self.ccd_distance_mm * self.thermal.housing_scale
 
+    @property
+    def operating_pitch_um(self) -> float:
+        """Pixel pitch (um) at the operating temperature: the die's growth, 1 + alpha_Si dT
+        (the renderer's binning; the calibration keeps the nominal ``ccd.pitch_um``)."""
+        return self.ccd.pitch_um * self.thermal.die_scale
+
     def operating_index_at(self, wavelength_nm: float) -> float:
         """The glass's index relative to the medium around it, at the operating point.
 
         Notes
         -----
         n_rel = (n(lambda) + Delta n_abs(T) - Delta n_abs(T_ref)) / n_medium(lambda): the
-        Sellmeier index (taken as absolute: the 2.7e-4 by which SCHOTT's air-referred
-        index differs is absorbed into the design radius, which is cut for f at the
-        design index; what changes between vacuum and the lab is kept exactly), Schott's
-        dn/dT (:func:`scenes.thermal.delta_index_abs`) and the medium's index
-        (:meth:`Source.medium_index`).
+        Sellmeier index plus ``lens.melt_index_offset`` (taken as absolute: the 2.7e-4 by
+        which SCHOTT's air-referred index differs is absorbed into the design radius, cut
+        for f at the design index; what changes between vacuum and the lab is kept
+        exactly), Schott's dn/dT (:func:`scenes.thermal.delta_index_abs`) and the medium's
+        index (:meth:`Source.medium_index`).
         """
-        n = float(optics.glass_index(self.lens.glass, wavelength_nm))
+        n = float(optics.glass_index(self.lens.glass, wavelength_nm,
+                                     melt_offset=self.lens.melt_index_offset))
         th = self.thermal
         dn = (thermal.delta_index_abs(self.lens.glass, wavelength_nm, n, th.temperature_c)
               - thermal.delta_index_abs(self.lens.glass, wavelength_nm, n,

@@ -6,6 +6,9 @@ temperature, 20 C; at another temperature:
 * the aluminium housing between the lens's flat face and the CCD grows by
   alpha_housing x d x dT, moving the CCD away from the lens;
 * the lens grows uniformly (radius, thickness, aperture) by alpha_glass x dT;
+* the CCD's silicon die grows by alpha_Si x dT, and its pixel pitch with it (the die
+  taken free on a compliant die attach), which shrinks the image in pixels by about
+  alpha_Si / alpha_housing (11 % for aluminium) of what the housing does to it;
 * the glass's absolute index changes by Schott's dn/dT formula;
 * the dark current follows Janesick's law (it doubles every ~8 K near 20 C) and its
   non-uniformity with it (the relative DSNU is a property of the sensor); PRNU does not
@@ -13,8 +16,11 @@ temperature, 20 C; at another temperature:
 
 References: SCHOTT, "TIE-19: Temperature coefficient of the refractive index" (2016) and
 the N-BK7 data sheet (D0 ... lambda_TK, CTE -30/+70 C = 7.1e-6/K); ASM Handbook vol. 2,
-6061-T6 (23.6e-6/K, 20-100 C); J. R. Janesick, "Scientific Charge-Coupled Devices"
-(SPIE 2001), the dark-current formula and the silicon band gap of Varshni's form.
+6061-T6 (23.6e-6/K, 20-100 C); Y. Okada and Y. Tokumaru, "Precise determination of
+lattice parameter and thermal expansion coefficient of silicon between 300 and 1500 K",
+J. Appl. Phys. 56, 314 (1984) (2.6e-6/K near room temperature); J. R. Janesick,
+"Scientific Charge-Coupled Devices" (SPIE 2001), the dark-current formula and the
+silicon band gap of Varshni's form.
 """
 
 from __future__ import annotations
@@ -27,6 +33,9 @@ REFERENCE_C = 20.0
 HOUSING_CTE_PER_K = {"aluminium_6061": 23.6e-6, "titanium_ti6al4v": 8.6e-6,
                      "invar_36": 1.3e-6}
 GLASS_CTE_PER_K = {"N-BK7": 7.1e-6}
+#: Linear expansion of silicon near room temperature (1/K), Okada & Tokumaru (1984): the
+#: CCD die's, so the pixel pitch's.
+SILICON_CTE_PER_K = 2.6e-6
 #: Schott's dn/dT constants: D0 (1/K), D1 (1/K^2), D2 (1/K^3), E0 (um^2/K), E1 (um^2/K^2),
 #: lambda_TK (um).
 DN_DT = {"N-BK7": (1.86e-6, 1.31e-8, -1.37e-11, 4.34e-7, 6.27e-10, 0.17)}

@@ -485,13 +485,21 @@ def reproduce(
                                 scheduler=scheduler, progress=progress)
         bar.update(task, description="reproduce: done")
     paper = sum(row["vs_paper"] is True for row in summary["table"])
-    compared = sum(row["vs_paper"] is not None for row in summary["table"])
+    # a "fitted" row's input was chosen from the paper's figure: not a prediction
+    compared = sum(isinstance(row["vs_paper"], bool) for row in summary["table"])
+    fitted = sum(row["vs_paper"] == "fitted" for row in summary["table"])
+    space = summary.get("unknowns")
+    verdict = "" if not space else (
+        f"over the paper's unknowns ({space['n_points']} points) its < 2\" holds in "
+        f"{100 * space['rows']['max_error_arcsec']['holds_fraction']:.0f} %, median max "
+        f"error {space['rows']['max_error_arcsec']['median']:.2f}\"; the preset point: ")
     console.print(f"wrote {out / 'report.md'}, report.html, summary.json: {paper} of "
-                  f"{compared} rows within the paper's figures; calibrated max error "
+                  f"{compared} predicted rows within the paper's figures ({fitted} more "
+                  f"fitted to them); {verdict}calibrated max error "
                   f"{summary['calibrated_max_error_arcsec']:.2f}\" over the field "
                   f"({summary['estimator']}), random 3 sigma "
-                  f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision "
-                  f"{summary['subdivision']:.1f}",)
+                  f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision (pixel / max "
+                  f"error) {summary['subdivision_max_error']:.1f}",)
 
 
 @app.command()

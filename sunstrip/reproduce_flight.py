@@ -47,7 +47,8 @@ def optics_at(scene) -> dict:
     return {"focal_length_change_um": (operating.focal_length_mm(scene)
                                        - scene.lens.focal_length_mm) * 1e3,
             "focus_error_um": operating.focus_error_um(scene),
-            "plate_scale_change_ppm": operating.plate_scale_change(scene) * 1e6}
+            "plate_scale_change_ppm": operating.plate_scale_change(scene) * 1e6,
+            "pixel_scale_change_ppm": operating.pixel_scale_change(scene) * 1e6}
 
 
 def exposed(render: Render, seed: int, realizations: int) -> flight.Sweep:

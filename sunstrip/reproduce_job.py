@@ -27,6 +27,7 @@ from sunstrip.reproduce_flight import flight_results, with_tolerances
 from sunstrip.reproduce_plan import (
     DERIVATIVE_STEP_PX,
     FULL,
+    MONO,
     QUICK,
     SOLAR_DATES,
     STRAY_CASES,
@@ -35,6 +36,9 @@ from sunstrip.reproduce_plan import (
     render_requests,
     stray_labels,
 )
+from sunstrip.reproduce_unknowns import PLANS as UNKNOWNS_PLANS
+from sunstrip.reproduce_unknowns import run_unknowns
+from sunstrip.reproduce_wave import cached_diffraction_summary
 from validation import cases, effects, experiment, sensors, summary, tolerances
 from validation.experiment import build_reduction, peaks_above, reference_from_frames
 from validation.two_axis import coupling_study
@@ -50,7 +54,8 @@ DELTAS = (1 / 2500, 1 / 1000, 1 / 300, 1 / 100, 1 / 50)
 ANALYSIS = ("expose", "random error (eq. 4, A6, Cramer-Rao)", "estimators against the bound",
             "method, fixed, invariance, asymmetry, stray light", "solar distance",
             "the paper's experiment", "readings of the paper's figures",
-            "sensor Monte Carlo", "lab to flight: transfer, thermal sweep",
+            "sensor Monte Carlo", "what the paper leaves open: its unknowns as a space",
+            "lab to flight: transfer, thermal sweep",
             "tolerance Monte Carlo", "report")
 
 
@@ -111,14 +116,15 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
     method_peak = float(np.median(cal.x.max(axis=1)))
     method = cases.method_error(r["s-curve"].x, r["s-curve"].stage_rad,
                                 reference_peak=method_peak)
-    band_method = cases.method_error(r["band-s-curve"].x, r["s-curve"].stage_rad,
-                                     reference_peak=float(np.median(r["band-fixed"].x.max(1))))
+    mono_method = cases.method_error(r["mono-s-curve"].x, r["s-curve"].stage_rad,
+                                     reference_peak=float(np.median(r["mono-fixed"].x.max(1))))
     ghost = []
     for label, base_updates, updates in STRAY_CASES:
         base, with_ = (r[k].x for k in stray_labels(base_updates, updates))
-        ghost.append((label, *(effects.band_effect(base, with_, fixed_deg, method, method,
-                                                   threshold_fraction=f) for f in (TH, 0.0))))
-    spectral = effects.band_effect(fixed.x, r["band-fixed"].x, fixed_deg, method, band_method)
+        ghost.append((label, *(effects.band_effect(base, with_, fixed_deg, mono_method,
+                                                   mono_method, threshold_fraction=f)
+                               for f in (TH, 0.0))))
+    spectral = effects.band_effect(r["mono-fixed"].x, fixed.x, fixed_deg, mono_method, method)
     fixed_err = cases.fixed_error(cal.x, cal.stage_rad, scene)
     uniform = replace(scene, {"detector.prnu_fraction": 0.0,
                               "detector.dark_nonuniformity_sigma": 0.0})
@@ -128,7 +134,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
                            central_radiance=disc.central_radiance,
                            transmittance=scene.lens_transmittance,
                            spot_fractions=SUNSPOT_FRACTIONS)
-    c0 = threshold_centroid(fixed.x[3:4], threshold_fraction=TH).position_px[0]
+    c0 = threshold_centroid(r["mono-fixed"].x[3:4], threshold_fraction=TH).position_px[0]
     sunspot_rendered = np.array([threshold_centroid(r[f"sunspot-{f:g}"].x[3:4],
                                                     threshold_fraction=TH).position_px[0] - c0
                                  for f in SUNSPOT_FRACTIONS])
@@ -174,6 +180,14 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
                                              specs=(PRESET_SPEC, BEST_SPEC),
                                              reference=reference)
     step(f"sensor Monte Carlo ({sizes.sensors} sensors)")
+    unknowns_t0 = time.perf_counter()
+    unknowns = run_unknowns(scene, sizes, out / "cache", plan=UNKNOWNS_PLANS[sizes.name],
+                            preset_sweeps=(cal.x, cal.stage_rad, test.x, test.stage_rad),
+                            peak_irradiance=peak, reference=reference,
+                            central_deg=summary.CENTRAL_DEG,
+                            progress=lambda m: progress and progress(m, done[0], total))
+    unknowns_this_run_s = time.perf_counter() - unknowns_t0
+    step(f"the paper's unknowns ({len(unknowns.points)} points)")
     flight = flight_results(r, sizes, PRESET_SPEC)
     step("lab to flight: transfer, thermal sweep")
 
@@ -182,7 +196,8 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
             progress(f"tolerance Monte Carlo: {k} of {n} instruments", done[0], total)
 
     mc_t0 = time.perf_counter()
-    flight = with_tolerances(flight, scene, sizes, out / "cache", PRESET_SPEC,
+    flight = with_tolerances(flight, replace(scene, dict(MONO), source="the fast variant"),
+                             sizes, out / "cache", PRESET_SPEC,
                              workers=workers, scheduler=scheduler, progress=instrument_done)
     mc_this_run_s = time.perf_counter() - mc_t0
     mc = flight.tolerance_monte_carlo
@@ -195,12 +210,15 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
         best_estimator=BEST_SPEC.name, edge=edge, fine=fine, readings=readings,
         monte_carlo=monte_carlo, tolerances=tol, solar=solar, spectral=spectral,
         ghost=tuple(ghost), sunspot_rendered=sunspot_rendered, coupling=coupling,
-        flight=flight,
+        flight=flight, diffraction=cached_diffraction_summary(scene, out / "cache"),
+        unknowns=unknowns,
         fixed_profile=fixed.x[2], threshold_dn=preset_threshold,
         timing=summary.Timing(render_s=sum(v.wall_s for v in r.values()),
                               renders=len(r), cached=sum(v.cached for v in r.values()),
                               this_run_render_s=render_s, monte_carlo_s=mc.compute_s,
-                              analysis_s=time.perf_counter() - t0 - render_s - mc_this_run_s))
+                              unknowns_s=unknowns.compute_s,
+                              analysis_s=time.perf_counter() - t0 - render_s - mc_this_run_s
+                              - unknowns_this_run_s))
     doc = summary.write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())
     atomic_write_bytes(out / "report.html", doc.html.encode())

@@ -7,6 +7,7 @@ length plus the analysis steps.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +38,7 @@ class Sizes:
     flight_count: int | None
     instruments: int
     tolerance_counts: tuple[int, int]
+    sweep_count: int | None = None   # the experiment's calibration angles (None: the preset's)
 
 
 FULL = Sizes("full", sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizations=1000,
@@ -46,7 +48,7 @@ FULL = Sizes("full", sweep_spp=256, fixed_spp=4096, s_curve_spp=4096, realizatio
 QUICK = Sizes("quick", sweep_spp=64, fixed_spp=1024, s_curve_spp=1024, realizations=500,
               sweep_realizations=2, fine_realizations=20, coupling_grid=21, sensors=8,
               band_transfer=False, flight_count=181, instruments=20,
-              tolerance_counts=(181, 180))
+              tolerance_counts=(181, 180), sweep_count=301)
 
 #: Stage angles (deg) of the random-error case, the stray light and the tolerances.
 FIXED_ANGLES_DEG = (-0.8, -0.4, 0.0, 0.4, 0.8)
@@ -70,6 +72,12 @@ STRAY_CASES = (
 )
 #: Dates of the solar-distance case (near perihelion and aphelion).
 SOLAR_DATES = (("perihelion", "2026-01-03"), ("aphelion", "2026-07-04"))
+#: The fast one-wavelength variant of the preset: the studies of an effect that the
+#: verdict does not rest on (stray light, sunspots, misalignment, the two-axis coupling,
+#: lab to flight, the tolerance Monte Carlo) and the band's monochrome comparison. The
+#: paper's experiment (calibration, test, fixed angles, S-curve, Fig. 5's window, the
+#: solar distance) renders the preset itself, the band the sensor sees.
+MONO = (("spectrum.kind", "mono"),)
 
 
 @dataclass(frozen=True)
@@ -119,34 +127,34 @@ def render_requests(scene: Scene, sizes: Sizes) -> tuple[RenderRequest, ...]:
     lo, hi, k = FIXED_ANGLES_DEG[0], FIXED_ANGLES_DEG[-1], len(FIXED_ANGLES_DEG)
     h = DERIVATIVE_STEP_PX * px
     s_curve = (S_CURVE_START_DEG, S_CURVE_START_DEG + px, 101, "s_curve", 4)
-    band = (("spectrum.kind", "band"),)
     m2 = sizes.coupling_grid
     out = [
-        calibration_request("calibration", sw, sw.count),
-        test_request("test", sw, sw.count),
+        calibration_request("calibration", sw, sizes.sweep_count or sw.count),
+        test_request("test", sw, sizes.sweep_count or sw.count),
         RenderRequest("fixed", lo, hi, k, "fixed", 2),
         RenderRequest("fixed-minus", lo - h, hi - h, k, "fixed", 3),
         RenderRequest("fixed-plus", lo + h, hi + h, k, "fixed", 3),
         RenderRequest("s-curve", *s_curve),
-        RenderRequest("band-fixed", lo, hi, k, "fixed", 2, band),
-        RenderRequest("band-s-curve", *s_curve, band),
+        RenderRequest("mono-fixed", lo, hi, k, "fixed", 2, MONO),
+        RenderRequest("mono-s-curve", *s_curve, MONO),
         RenderRequest("fine", FINE_START_DEG, FINE_START_DEG + 60 / 3600, 61, seed_offset=5),
         RenderRequest("two-axis", sw.start_deg, sw.stop_deg, m2, seed_offset=7, updates=(
-            ("ccd.channels", "xy"), ("sweep.cross_start_deg", sw.start_deg),
+            *MONO, ("ccd.channels", "xy"), ("sweep.cross_start_deg", sw.start_deg),
             ("sweep.cross_stop_deg", sw.stop_deg), ("sweep.cross_count", m2))),
     ]
     for _, base_updates, updates in STRAY_CASES:
         base, label = stray_labels(base_updates, updates)
-        if base != "fixed" and base not in {r.label for r in out}:
-            out.append(RenderRequest(base, lo, hi, k, "fixed", 2, tuple(base_updates.items())))
+        if base not in {r.label for r in out}:
+            out.append(RenderRequest(base, lo, hi, k, "fixed", 2,
+                                     MONO + tuple(base_updates.items())))
         out.append(RenderRequest(label, lo, hi, k, "fixed", 2,
-                                 tuple((base_updates | updates).items())))
+                                 MONO + tuple((base_updates | updates).items())))
     out += [RenderRequest(f"sunspot-{f:g}", lo, hi, k, "fixed", 2,
-                          (("sun.sunspot_area_fraction", f),)) for f in SUNSPOT_FRACTIONS]
-    out += [test_request(f"test-{name}", sw, sw.count, (("sun.date", day),))
+                          (*MONO, ("sun.sunspot_area_fraction", f))) for f in SUNSPOT_FRACTIONS]
+    out += [test_request(f"test-{name}", sw, sizes.sweep_count or sw.count, (("sun.date", day),))
             for name, day in SOLAR_DATES]
     out += [RenderRequest(f"misalign-{label}", lo, hi, k, seed_offset=6,
-                          updates=tuple(updates.items()))
+                          updates=MONO + tuple(updates.items()))
             for label, updates in tolerances.perturbed()]
     return tuple(out + flight_requests(scene, sizes))
 
@@ -162,33 +170,31 @@ def transfer_label(key: str) -> str:
 
 
 def flight_label(label: str, sizes: Sizes) -> str:
-    """The label of a flight sweep (calibration, test, test-perihelion, test-aphelion): the
-    experiment's own when the lab-to-flight sweeps have the preset's count."""
-    return label if sizes.flight_count is None else f"flight-{label}"
+    """The label of a flight sweep (calibration, test, test-perihelion, test-aphelion): its
+    own (the fast variant's, :data:`MONO`), never the experiment's band sweeps."""
+    return f"flight-{label}"
 
 
 def flight_requests(scene: Scene, sizes: Sizes) -> list[RenderRequest]:
     """The lab-to-flight renders: lab calibrations, thermal sweeps, band transfer.
 
-    Their sweeps have ``sizes.flight_count`` angles (default the preset's); with another
-    count the flight's own calibration and test sweeps are rendered at it too.
+    Their sweeps have ``sizes.flight_count`` angles (default the preset's), in the fast
+    variant (:data:`MONO`) but for the band transfer; the flight's own calibration and
+    test sweeps are rendered with them.
     """
     sw = scene.sweep
     n = sizes.flight_count or sw.count
     build = scene.thermal.temperature_c
 
     def cal(label, updates):
-        return calibration_request(label, sw, n, updates)
+        return calibration_request(label, sw, n, MONO + tuple(updates))
 
     def test(label, updates):
-        return test_request(label, sw, n, updates)
+        return test_request(label, sw, n, MONO + tuple(updates))
 
-    out = []
-    if sizes.flight_count is not None:
-        out += [cal(flight_label("calibration", sizes), ()),
-                test(flight_label("test", sizes), ())]
-        out += [test(flight_label(f"test-{name}", sizes), (("sun.date", day),))
-                for name, day in SOLAR_DATES]
+    out = [cal(flight_label("calibration", sizes), ()), test(flight_label("test", sizes), ())]
+    out += [test(flight_label(f"test-{name}", sizes), (("sun.date", day),))
+            for name, day in SOLAR_DATES]
     out += [cal(transfer_label(key), u.items()) for key, _, u in flight.TRANSFER_CASES]
     out += [cal(thermal_label("calibration", t), (("thermal.temperature_c", t),))
             for t in flight.COMPENSATION_C if t != build]
@@ -203,7 +209,7 @@ def flight_requests(scene: Scene, sizes: Sizes) -> list[RenderRequest]:
 
 def stray_labels(base_updates: dict, updates: dict) -> tuple[str, str]:
     """The request labels of a stray-light case: the scene it is compared with, and it."""
-    base = f"stray-base-{_tag(base_updates)}" if base_updates else "fixed"
+    base = f"stray-base-{_tag(base_updates)}" if base_updates else "mono-fixed"
     return base, f"stray-{_tag(updates)}"
 
 
@@ -248,16 +254,22 @@ def execute(requests, scene: Scene, sizes: Sizes, cache: Path,
             step: Callable[[str], None]) -> dict[str, Render]:
     """Render (or read) every request; ``step(message)`` after each."""
     cache.mkdir(parents=True, exist_ok=True)
-    done = {}
+    done: dict[str, Render] = {}
+    by_hash: dict[str, Render] = {}
     for req in requests:
         sc = req.scene(scene, sizes)
+        if config_hash(sc) in by_hash:          # the same render under two names (the band
+            done[req.label] = dataclasses.replace(by_hash[config_hash(sc)], cached=True,
+                                                  wall_s=0.0)
+            step(f"render: {req.label} (as another)")   # transfer's on the band preset)
+            continue
         hit = rendered_hash(run_dir(sc, cache, req.label)) == config_hash(sc)
         with Dataset.open(cached_run(sc, cache, req.label)) as ds:
             frames, m = ds.frames(), ds.manifest
         channels = {"x": frames["irradiance"]}
         if sc.ccd.channels == "xy":
             channels["y"] = frames["irradiance_y"]
-        done[req.label] = Render(sc, channels, np.deg2rad(np.asarray(m.stage_angle_deg)),
-                                 float(m.wall_time_s), hit)
+        done[req.label] = by_hash[config_hash(sc)] = Render(
+            sc, channels, np.deg2rad(np.asarray(m.stage_angle_deg)), float(m.wall_time_s), hit)
         step(f"render: {req.label}" + (" (cached)" if hit else ""))
     return done

@@ -16,6 +16,7 @@ from centroid.angles import position_to_angle
 from centroid.calibration import fit_calibration
 from centroid.estimators import (
     DEFAULT_THRESHOLD_FRACTION,
+    IMAGE_FRACTION,
     TRUNCATED,
     edge_position,
     threshold_centroid,
@@ -210,7 +211,9 @@ def method_error(irradiance: np.ndarray, stage_angle_rad: np.ndarray,
     Notes
     -----
     The truth is the straight line x = a + b tan(theta) fitted to the zero-threshold
-    centroid (whose sampling error is far smaller), so that the curves show the
+    centroid (whose sampling error is far smaller; a diffracted image's wings bias it as
+    the array cuts them, but smoothly with the angle: the line takes that in over the
+    pixel or so of motion an S-curve sweep covers), so that the curves show the
     threshold's periodic error and not the lens's scale.
     """
     t = np.tan(np.asarray(stage_angle_rad, dtype=np.float64))
@@ -400,8 +403,9 @@ def asymmetry(sweep: np.ndarray, sweep_angle_rad: np.ndarray, strip: np.ndarray,
 
     # lens asymmetry: a symmetric image has the same centroid at every threshold; the
     # difference also carries the thresholds' one-pixel S-curves, so it is averaged over
-    # one pixel of image motion
-    zero = threshold_centroid(sweep, threshold=0.0).position_px
+    # one pixel of image motion (the image's body: a diffracted image's wings, cut by
+    # the array's ends, would move the whole-array centroid by where the image sits)
+    zero = threshold_centroid(sweep, threshold_fraction=IMAGE_FRACTION).position_px
     half = threshold_centroid(sweep, threshold_fraction=0.5).position_px
     step_px = abs(b) * np.median(np.abs(np.diff(t)))
     diff = (zero - half)[central]

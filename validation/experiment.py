@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.angles import position_to_angle
-from centroid.estimators import TRUNCATED, threshold_centroid
+from centroid.estimators import IMAGE_FRACTION, TRUNCATED, threshold_centroid
 from centroid.reduction import (
     Reduction,
     RegimeSums,
@@ -69,6 +69,73 @@ class Experiment:
             & np.isfinite(self.calibrated_arcsec)
         return float(np.abs(self.calibrated_arcsec[inside]).max())
 
+    def error_percentile(self, q: float = 99.0, whole_field: bool = True) -> float:
+        """The ``q``-th percentile of the calibrated |error| over the valid strips (arcsec).
+
+        Parameters
+        ----------
+        q : percentile, 0 to 100 (100 is :meth:`max_error`)
+        whole_field : every strip (True) or whole images only
+
+        Returns
+        -------
+        float
+            NaN when no strip is valid.
+
+        Notes
+        -----
+        With e_j the calibrated errors of the N valid strips (every angle, every
+        realization), this is the empirical quantile Q(q / 100) of |e_j|, numpy's
+        linear interpolation between order statistics, so
+        ``error_percentile(q) <= max_error()`` for every q. A maximum over N ~ 900 x K
+        noisy strips is an extreme order statistic, the one most moved by the noise draw;
+        the 99th percentile (about the N/100-th largest) is far steadier.
+        """
+        e = np.abs(self.calibrated_arcsec[self._valid(whole_field)])
+        return float(np.percentile(e, q)) if e.size else float("nan")
+
+    def rms_error(self, whole_field: bool = True) -> float:
+        """Root mean square of the calibrated errors of all valid strips (arcsec).
+
+        Notes
+        -----
+        sqrt(sum_j e_j^2 / N) over the N valid strips: the systematic part and the random
+        part together (:meth:`systematic_rms` is the systematic part alone). NaN when no
+        strip is valid.
+        """
+        e = self.calibrated_arcsec[self._valid(whole_field)]
+        return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+
+    def systematic_rms(self, whole_field: bool = True) -> float:
+        """Root mean square over angles of each angle's mean calibrated error (arcsec).
+
+        The calibration's residual systematic error: what a 5' table leaves of the S-curve,
+        the pixels' fixed pattern and the lens, with the temporal noise averaged over the
+        realizations.
+
+        Notes
+        -----
+        With m_a the mean of the n_a valid calibrated errors at angle a (the angles with
+        n_a >= 1),
+
+            systematic^2 = sum_a n_a m_a^2 / sum_a n_a,
+
+        the rms over angles, each weighted by its valid strips (the plain rms over angles
+        when every angle has all K realizations). Since
+        sum_j e_j^2 = sum_a n_a m_a^2 + sum_a sum_k (e_ak - m_a)^2, it is never above
+        :meth:`rms_error`. The mean of K realizations still holds sigma^2 / K of the
+        random part: with all K at every angle, the expectation of systematic^2 is the
+        true systematic mean square plus sigma^2 / K, sigma the random scatter
+        (:meth:`random_sigma`).
+        """
+        ok = self._valid(whole_field)
+        counts = ok.sum(axis=1)
+        use = counts >= 1
+        if not use.any():
+            return float("nan")
+        mean = np.where(ok, self.calibrated_arcsec, 0.0)[use].sum(axis=1) / counts[use]
+        return float(np.sqrt((counts[use] * mean**2).sum() / counts[use].sum()))
+
     def three_sigma(self, whole_field: bool = True) -> float:
         """3 x the standard deviation of all calibrated errors (systematic and random)."""
         return float(3 * self.calibrated_arcsec[self._valid(whole_field)].std())
@@ -102,7 +169,9 @@ class Experiment:
 
 
 def reference_from_frames(frames: np.ndarray) -> Reference:
-    """Template and reference strip from noise-free frames (their own zero-threshold centroid).
+    """Template and reference strip from noise-free frames, each registered at its own
+    centroid above :data:`centroid.estimators.IMAGE_FRACTION` of its peak (the image's
+    body: a diffracted image's wings cover the whole array).
 
     Frames whose image touches an end of the array are left out.
 
@@ -112,7 +181,7 @@ def reference_from_frames(frames: np.ndarray) -> Reference:
         Fewer than 2 untruncated frames.
     """
     frames = np.asarray(frames, dtype=np.float64)
-    est = threshold_centroid(frames, threshold=0.0)
+    est = threshold_centroid(frames, threshold_fraction=IMAGE_FRACTION)
     ok = est.flag == 0
     if ok.sum() < 2:
         raise ValueError("fewer than 2 untruncated frames to build a reference")

@@ -140,14 +140,14 @@ def _thermal(fr) -> list:
     o = fr.optics["thermal"]
     ends = (th.temperatures_c[0], th.temperatures_c[-1])
     shifts = " and ".join(f"{o[t]['focus_error_um']:+.0f} um of defocus, "
-                          f"{o[t]['plate_scale_change_ppm']:+.0f} ppm of image scale at "
-                          f"{t:g} C" for t in ends)
+                          f"{o[t]['pixel_scale_change_ppm']:+.0f} ppm of image scale in "
+                          f"pixels at {t:g} C" for t in ends)
     return [Heading("Thermal sweep", 3),
             Paragraph("The sensor calibrated at its build temperature, then operated at "
                       "others: the housing moves the CCD, the lens grows and its index "
-                      "moves (Schott's dn/dT for N-BK7), the dark current follows Janesick's "
-                      f"law ({shifts}: the scale, from the housing, is what the table "
-                      "sees). "
+                      "moves (Schott's dn/dT for N-BK7), the CCD's die and its pitch grow, "
+                      f"the dark current follows Janesick's law ({shifts}: the scale, from "
+                      "the housing less the die's own growth, is what the table sees). "
                       f"The compensated table has calibrations at {nodes} C and is linear "
                       "in temperature between them (a thermistor on the head gives T)."),
             Table(("temperature (C)", "max error, one table (\")", "compensated (\")",
@@ -170,7 +170,10 @@ def _tolerances(fr, m) -> list:
     n = t["instruments"]
     return [Heading("Assembly tolerances as distributions", 3),
             Paragraph(f"{n} instruments, each drawn from the 1-sigma tolerances of the "
-                      "scene's [tolerances] table, rendered, calibrated on its own sweep "
+                      "scene's [tolerances] table (the head's misalignments and defocus; "
+                      "the lens's radius, glass melt and centre thickness, its focal length "
+                      "following from the radius and the melt, its CCD at its own best "
+                      "focus), rendered, calibrated on its own sweep "
                       "and scored on an independent one like the paper's experiment: max "
                       f"error p50 {_f(t['max_error_p50_arcsec'])}\", p95 "
                       f"{_f(t['max_error_p95_arcsec'])}\"; random 3 sigma p50 "

@@ -11,6 +11,7 @@ import numpy as np
 
 from validation.narrative_cases import case_sections
 from validation.report import Heading, Image, Paragraph, Table
+from validation.unknowns_report import section as unknowns_section
 
 
 def _f(v, digits=3) -> str:
@@ -38,7 +39,8 @@ def _where(exp) -> str:
 
 
 def narrative(r, m: dict) -> list:
-    out = _readings_intro(r, m)
+    out = unknowns_section(r, m)   # the verdict over what the paper leaves open
+    out += _readings_intro(r, m)
     out += _random(r, m)
     out += _method(r, m)
     out += _experiment(r, m)
@@ -80,7 +82,8 @@ def _readings_intro(r, m) -> list:
         f"The threshold is eq. 2's: a fixed v_g = {r.threshold_dn:.1f} DN above the bias, 10 % "
         f"of the calibration sweep's median peak. The other readings bracket these in the "
         f"readings table below."), Paragraph(
-        f"With them, after a calibration with knots every 5' of stage angle, the largest error "
+        f"At the preset's point{' (one point of the space above)' if m.get('unknowns') else ''}"
+        f", after a calibration with knots every 5' of stage angle, the largest error "
         f"over the whole field (+-{m['field_half_deg']:g} deg) is "
         f"{_f(m['calibrated_max_error_arcsec'])}\" with the `{r.preset_estimator}` reduction "
         f"(the paper's centroid where the image is whole, a fit of the visible disc where it "
@@ -91,8 +94,16 @@ def _readings_intro(r, m) -> list:
         f"PRNU's fixed pattern: "
         f"{_verdict(m['noise_free_max_error_arcsec'], 2.0)}). The random 3 sigma is "
         f"{_f(m['calibrated_3sigma_arcsec'])}\" over the whole field and "
-        f"{_f(m['calibrated_3sigma_untruncated_arcsec'])}\" on whole images (paper: 1.2\"): a "
-        f"subdivision of {_f(m['subdivision'])} points per {px:.4g}\" pixel (paper: 30). The "
+        f"{_f(m['calibrated_3sigma_untruncated_arcsec'])}\" on whole images (paper: 1.2\"). "
+        f"The paper's subdivision is the pixel over the largest corrected error: "
+        f"{_f(m['subdivision_max_error'])} points per {px:.4g}\" pixel (paper: 30, "
+        f"58\"/2\"); the pixel over the random 3 sigma would be "
+        f"{_f(m['subdivision_three_sigma'])}. A maximum over "
+        f"{exp.calibrated_arcsec.size} noisy strips moves with the noise seed, so "
+        f"beside it: the 99th percentile of the calibrated |error| is "
+        f"{_f(m['calibrated_p99_error_arcsec'])}\", and the systematic residual (the rms over "
+        f"angles of each angle's mean over its realizations) "
+        f"{_f(m['systematic_rms_arcsec'])}\". The "
         f"paper's centroid alone, truncated images included, reaches "
         f"{_f(m['paper_algorithm']['calibrated_max_error_arcsec'])}\" over the field. Over "
         f"{m['sensor_monte_carlo']['sensors']} independent sensors the largest error has a "
@@ -173,10 +184,11 @@ def _experiment(r, m) -> list:
     e = r.experiment
     regimes = e.n_calibration
     lo, hi = e.field_deg(False)
-    rows = tuple((name, _f(x.max_error()), _f(x.max_error(whole_field=False)),
+    rows = tuple((name, _f(x.max_error()), _f(x.error_percentile(99.0)),
+                  _f(x.max_error(whole_field=False)),
                   _f(x.max_error_within(m["central_field_deg"])),
                   _f(3 * x.random_sigma(True)), _f(3 * x.random_sigma(False)),
-                  _f(x.worst_angle_deg(), 4))
+                  _f(x.systematic_rms()), _f(x.worst_angle_deg(), 4))
                  for name, x in r.experiments.items())
     return [Heading("The paper's experiment"),
             Paragraph(f"Calibration: the {m['n_positions']}-angle sweep, the mean of its "
@@ -191,9 +203,10 @@ def _experiment(r, m) -> list:
                       f"{_f(m['uncalibrated_max_error_arcsec'])}\". The image is whole from "
                       f"{_f(lo)} to {_f(hi)} deg. Errors in arcsec, for the paper's centroid, "
                       "the preset's truncation-aware reduction and the template fit:"),
-            Table(("estimator", "max, whole field", "max, whole images",
-                   f"max, |angle| <= {m['central_field_deg']} deg", "3 sigma random",
-                   "3 sigma random, whole images", "worst at (deg)"), rows),
+            Table(("estimator", "max, whole field", "p99 of the absolute error",
+                   "max, whole images", f"max, |angle| <= {m['central_field_deg']} deg",
+                   "3 sigma random", "3 sigma random, whole images",
+                   "systematic rms, whole field", "worst at (deg)"), rows),
             Image("error_by_estimator.png", "calibrated error over the whole field, by "
                   "estimator"),
             Image("fig4_output_5arcmin.png", "output against angle over 5' (Fig. 4)"),

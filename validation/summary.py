@@ -1,8 +1,8 @@
 """The reproduce report: ``summary.json``, the comparison table, the figures, the text.
 
 Every simulated or analytic number in the report comes from the results passed in; the
-only numbers typed here are the paper's own (:data:`PAPER_ROWS`), as the paper states
-them, with the precision they are stated to.
+only numbers typed here are the paper's own (:data:`PAPER_ROWS`, :data:`PAPER_DERIVED`),
+as the paper states them, with the precision they are stated to.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from detector.model import (
 )
 from scenes.schema import Scene
 from scenes.units import ARCSEC
-from validation import budget_figures, figures, flight_report
+from validation import budget_figures, figures, flight_report, unknowns_report
 from validation.budget import EDGE_MAX_ERROR_PX, profile_stats
 from validation.cases import (
     Asymmetry,
@@ -39,7 +39,7 @@ from validation.cases import (
 )
 from validation.experiment import Experiment, calibrate_sweep, score
 from validation.plots import coupling_figure, save_figure
-from validation.report import Heading, Table, to_html, to_markdown
+from validation.report import Heading, Paragraph, Table, to_html, to_markdown
 
 EDGE_SPEC = EstimatorSpec(name="edge")
 #: Half-width (deg) of the central field, clear of the kink where truncation begins.
@@ -56,10 +56,26 @@ PAPER_ROWS = {
     "edge": ("58 (+-0.5 px ideal)", 0.5 * 57.75, 57.75 + 0.5),
     "delta": ("1.9", 1.85, 1.95),
     "sigma": ("0.4", 0.35, 0.45),
-    "three_sigma": ("1.2", 1.15, 1.25),
     "max_error": ("< 2", -INF, 2.0),
-    "subdivision": ("30", 29.5, INF),
 }
+
+#: The paper's figures that it derives from another of its own: key: (as stated, the figure
+#: it comes from). 3 sigma = 1.2" is 3 x its sigma = 0.4"; the "30-point subdivision" is
+#: the pixel over the 2" bound ("58"/30 ~ 2""). Their intervals: :func:`paper_interval`.
+PAPER_DERIVED = {
+    "three_sigma": ("1.2", "sigma"),
+    "subdivision": ("30", "max_error"),
+}
+
+#: Why the random-error rows are "fitted", not predicted: the noise level is an input read
+#: from the paper's own figure.
+EXPOSURE_FITTED = ("the exposure puts SNR 300 in the peak pixel: the paper's delta = 1/100 "
+                   "read as 3 sigma, a reading chosen because it reproduces the paper's "
+                   "measured sigma = 0.4\" (docs/paper.md)")
+
+#: The agreement column's statuses: inside the paper's interval, outside it, and inside it
+#: but by construction (an input of the row was chosen from the paper's own figure).
+FITTED = "fitted"
 
 
 @dataclass(frozen=True)
@@ -75,6 +91,8 @@ class Timing:
         Monte Carlo apart)
     monte_carlo_s : the tolerance Monte Carlo's instruments, their own render and score
         times (whenever they were computed)
+    unknowns_s : the unknowns' space: its level renders' own wall times, its points and
+        its sensor population (:mod:`sunstrip.reproduce_unknowns`)
     """
 
     render_s: float
@@ -83,12 +101,13 @@ class Timing:
     this_run_render_s: float
     analysis_s: float
     monte_carlo_s: float = 0.0
+    unknowns_s: float = 0.0
 
     @property
     def compute_s(self) -> float:
         """The compute time of the report's numbers: its renders, the tolerance Monte
-        Carlo's instruments and this analysis."""
-        return self.render_s + self.monte_carlo_s + self.analysis_s
+        Carlo's instruments, the unknowns' space and this analysis."""
+        return self.render_s + self.monte_carlo_s + self.unknowns_s + self.analysis_s
 
 
 @dataclass(frozen=True)
@@ -121,6 +140,8 @@ class Results:
     threshold_dn: float
     timing: Timing
     flight: object = None   # sunstrip.reproduce_flight.FlightResults (lab to flight)
+    diffraction: dict | None = None   # sunstrip.reproduce_wave.diffraction_summary
+    unknowns: object = None   # validation.unknowns_score.UnknownsResult (the paper's unknowns)
 
     @property
     def experiment(self) -> Experiment:
@@ -176,6 +197,9 @@ def _monte_carlo(mc) -> dict:
 
 def _experiment_figures(exp: Experiment) -> dict:
     return {"calibrated_max_error_arcsec": exp.max_error(),
+            "calibrated_p99_error_arcsec": exp.error_percentile(99.0),
+            "calibrated_rms_error_arcsec": exp.rms_error(),
+            "systematic_rms_arcsec": exp.systematic_rms(),
             "calibrated_max_error_untruncated_arcsec": exp.max_error(whole_field=False),
             "calibrated_max_error_central_arcsec": exp.max_error_within(CENTRAL_DEG),
             "calibrated_3sigma_arcsec": 3 * exp.random_sigma(whole_field=True),
@@ -225,7 +249,10 @@ def build_summary(r: Results) -> dict:
         **_experiment_figures(exp),
         "central_field_deg": CENTRAL_DEG,
         "noise_free_max_error_arcsec": noise_free.experiments[0].max_error(),
-        "subdivision": px / (3 * exp.random_sigma(whole_field=True)),
+        # the paper's "30-point subdivision": the pixel over the largest corrected error
+        "subdivision_max_error": _ratio(px, exp.max_error()),
+        "subdivision": _ratio(px, exp.max_error()),
+        "subdivision_three_sigma": _ratio(px, 3 * exp.random_sigma(whole_field=True)),
         "paper_algorithm": {"estimator": "centroid",
                             **_experiment_figures(r.experiments["centroid"])},
         "sensor_monte_carlo": _monte_carlo(r.monte_carlo[0]),
@@ -245,33 +272,95 @@ def build_summary(r: Results) -> dict:
                      "read_noise_e": s.detector.read_noise_e,
                      "exposure_time_ms": s.detector.exposure_time_ms,
                      "peak_signal_e": peak_e, "peak_snr": peak_snr(s.detector, peak_e)},
+        "spectrum": {"kind": s.spectrum.kind, "start_nm": s.spectrum.start_nm,
+                     "stop_nm": s.spectrum.stop_nm, "samples": s.spectrum.samples}
+        if s.spectrum.kind == "band" else {"kind": "mono", "wavelength_nm": s.sun.wavelength_nm},
+        "diffraction": r.diffraction if r.diffraction is not None
+        else {"enabled": s.render.diffracts},
         "plan": r.plan_name, "wall_time_s": round(r.timing.compute_s, 2),
         "timing": {"renders": r.timing.renders, "cached": r.timing.cached,
                    "render_s": round(r.timing.render_s, 2),
                    "this_run_render_s": round(r.timing.this_run_render_s, 2),
                    "monte_carlo_s": round(r.timing.monte_carlo_s, 2),
+                   "unknowns_s": round(r.timing.unknowns_s, 2),
                    "analysis_s": round(r.timing.analysis_s, 2)},
     }
     if r.flight is not None:
         summary |= flight_report.summary(r.flight)
+    if r.unknowns is not None:
+        summary["unknowns"] = unknowns_report.summary(r.unknowns)
     summary["table"] = _table(summary, px, r)
+    unknowns_report.annotate(summary["table"], summary.get("unknowns"))
     return summary
 
 
+def paper_interval(key: str, pixel_arcsec: float) -> tuple[str, float, float]:
+    """The paper's figure ``key`` as stated and the interval (low, high) it is judged by.
+
+    Parameters
+    ----------
+    key : a key of :data:`PAPER_ROWS` or :data:`PAPER_DERIVED`
+    pixel_arcsec : the simulated sensor's pixel angle (the subdivision's numerator)
+
+    Returns
+    -------
+    tuple
+        (as stated, low, high); low may be -inf and high +inf (an inequality).
+
+    Notes
+    -----
+    One rule for every row: a figure the paper states is judged by the interval its
+    statement allows (half a unit of its last digit, or its own inequality); a figure the
+    paper derives from another of its figures is judged by that figure's interval carried
+    through the same derivation, not by its own digits. The paper's 3 sigma = 1.2" is
+    3 x its sigma = 0.4" (one measurement, hundreds of repeats at fixed points), so its
+    interval is 3 x [0.35, 0.45] = [1.05, 1.35], not the [1.15, 1.25] its two digits would
+    give: a measured sigma s passes iff 3 s passes. Its "30-point subdivision" is the
+    pixel over the 2" bound ("58"/30 ~ 2""): subdivision = p / max error, so its interval
+    is [p / 2, inf) with p the sensor's pixel angle, and the subdivision passes iff the
+    max error does.
+    """
+    if key in PAPER_ROWS:
+        return PAPER_ROWS[key]
+    stated, source = PAPER_DERIVED[key]
+    _, lo, hi = PAPER_ROWS[source]
+    if key == "three_sigma":
+        return stated, 3 * lo, 3 * hi
+    # subdivision = pixel / max error, decreasing in the error
+    return stated, pixel_arcsec / hi, pixel_arcsec / lo if lo > 0 else INF
+
+
+def paper_agreement(value: float, lo: float, hi: float, fitted: bool = False) -> bool | str:
+    """The agreement column: True inside [lo, hi], False outside (or NaN), and
+    :data:`FITTED` inside it for a row whose input was chosen from the paper's figure (a
+    fitted row outside its interval is False: the fit did not reproduce it)."""
+    inside = bool(lo <= value <= hi)
+    return FITTED if inside and fitted else inside
+
+
 def _row(quantity, paper_key, simulated, analytic=None, analytic_tolerance=None,
-         analytic_ok=None):
-    """A table row: against the paper (its statement's interval) and the analytic value."""
-    row = {"quantity": quantity, "paper": None, "simulated": simulated,
-           "paper_tolerance": None, "vs_paper": None, "analytic": analytic,
+         analytic_ok=None, *, pixel_arcsec=None, fitted=None, key=None):
+    """A table row: against the paper (its statement's interval) and the analytic value.
+
+    ``fitted`` is why the row's input was chosen from the paper's own figure (its
+    agreement is then :data:`FITTED`, not True), or None for a prediction. ``key`` names
+    the summary figure the row shows (the unknowns' statistics of it join the row).
+    """
+    row = {"quantity": quantity, "key": key, "paper": None, "simulated": simulated,
+           "paper_tolerance": None, "vs_paper": None, "fitted": fitted, "analytic": analytic,
            "analytic_tolerance": analytic_tolerance,
            "vs_analytic": None if analytic_ok is None else bool(analytic_ok)}
     if paper_key:
-        stated, lo, hi = PAPER_ROWS[paper_key]
+        stated, lo, hi = paper_interval(paper_key, pixel_arcsec)
         row["paper"] = stated
-        row["paper_tolerance"] = (f"< {hi:g}" if lo == -INF else f">= {lo:g}" if hi == INF
+        row["paper_tolerance"] = (f"< {hi:g}" if lo == -INF else f">= {lo:.4g}" if hi == INF
                                   else f"{lo:.4g}-{hi:.4g}")
-        row["vs_paper"] = bool(lo <= simulated <= hi)
+        row["vs_paper"] = paper_agreement(simulated, lo, hi, fitted is not None)
     return row
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 else INF
 
 
 def _rel(a: float, b: float, tol: float = 0.1) -> bool:
@@ -281,42 +370,64 @@ def _rel(a: float, b: float, tol: float = 0.1) -> bool:
 def _table(m: dict, px: float, r: Results) -> list[dict]:
     th = f"{DEFAULT_THRESHOLD_FRACTION * 100:g} % of the median peak"
     return [
-        _row("pixel angle (arcsec)", "pixel_angle", px, px, "exact", True),
-        _row("field of view (deg)", "fov", m["fov_deg"]),
+        _row("pixel angle (arcsec)", "pixel_angle", px, px, "exact", True,
+             key="pixel_angle_arcsec"),
+        _row("field of view (deg)", "fov", m["fov_deg"], key="fov_deg"),
         _row(f"pixels covered n (uniform pixels, threshold {th})", "pixels",
-             m["pixels_covered"]),
-        _row("normalised area A (uniform pixels)", "area", m["normalized_area"]),
+             m["pixels_covered"], key="pixels_covered"),
+        _row("normalised area A (uniform pixels)", "area", m["normalized_area"],
+             key="normalized_area"),
         _row("edge method: max error after calibration (arcsec)", "edge",
              m["edge_max_error_arcsec"], EDGE_MAX_ERROR_PX * px, ">= ideal",
-             m["edge_max_error_arcsec"] >= EDGE_MAX_ERROR_PX * px),
+             m["edge_max_error_arcsec"] >= EDGE_MAX_ERROR_PX * px,
+             key="edge_max_error_arcsec"),
         _row("random sigma, white noise delta = 1/100 as 1 sigma (arcsec; A6)", "delta",
              m["centroid_sigma_arcsec"], m["a6_sigma_arcsec"], "10 %",
-             _rel(m["centroid_sigma_arcsec"], m["a6_sigma_arcsec"])),
+             _rel(m["centroid_sigma_arcsec"], m["a6_sigma_arcsec"]),
+             key="centroid_sigma_arcsec"),
         _row("random sigma, preset noise (arcsec; first-order propagation)", "sigma",
              m["physical_sigma_arcsec"], m["physical_predicted_sigma_arcsec"], "10 %",
-             _rel(m["physical_sigma_arcsec"], m["physical_predicted_sigma_arcsec"])),
+             _rel(m["physical_sigma_arcsec"], m["physical_predicted_sigma_arcsec"]),
+             fitted=EXPOSURE_FITTED, key="physical_sigma_arcsec"),
         _row("Cramer-Rao bound, preset noise (arcsec)", None, m["physical_crlb_arcsec"],
              m["physical_sigma_arcsec"], "<= sigma",
-             m["physical_crlb_arcsec"] <= m["physical_sigma_arcsec"]),
+             m["physical_crlb_arcsec"] <= m["physical_sigma_arcsec"],
+             key="physical_crlb_arcsec"),
         _row("3 sigma (random) after calibration, whole field (arcsec)", "three_sigma",
-             m["calibrated_3sigma_arcsec"]),
+             m["calibrated_3sigma_arcsec"], fitted=EXPOSURE_FITTED,
+             key="calibrated_3sigma_arcsec"),
         _row("3 sigma (random) after calibration, whole images (arcsec)", "three_sigma",
              m["calibrated_3sigma_untruncated_arcsec"],
              3 * m["physical_predicted_sigma_arcsec"], "10 %",
              _rel(m["calibrated_3sigma_untruncated_arcsec"],
-                  3 * m["physical_predicted_sigma_arcsec"])),
+                  3 * m["physical_predicted_sigma_arcsec"]), fitted=EXPOSURE_FITTED,
+             key="calibrated_3sigma_untruncated_arcsec"),
         _row(f"max error after calibration, whole field +-{m['field_half_deg']:g} deg "
-             "(arcsec)", "max_error", m["calibrated_max_error_arcsec"]),
+             "(arcsec)", "max_error", m["calibrated_max_error_arcsec"],
+             key="calibrated_max_error_arcsec"),
+        # beside the max, steadier: a maximum over ~900 x K noisy strips moves with the noise
+        _row("99th percentile of the absolute error after calibration, whole field (arcsec)",
+             None, m["calibrated_p99_error_arcsec"], key="calibrated_p99_error_arcsec"),
+        _row("rms systematic residual after calibration, whole field (arcsec: rms over "
+             "angles of the mean over realizations)", None, m["systematic_rms_arcsec"],
+             key="systematic_rms_arcsec"),
         _row("max error after calibration, whole images (arcsec)", "max_error",
-             m["calibrated_max_error_untruncated_arcsec"]),
+             m["calibrated_max_error_untruncated_arcsec"],
+             key="calibrated_max_error_untruncated_arcsec"),
         _row(f"max error after calibration, within +-{CENTRAL_DEG} deg (arcsec)",
-             "max_error", m["calibrated_max_error_central_arcsec"]),
+             "max_error", m["calibrated_max_error_central_arcsec"],
+             key="calibrated_max_error_central_arcsec"),
         _row("max error without temporal noise, whole field (arcsec: S-curve, PRNU)",
-             "max_error", m["noise_free_max_error_arcsec"]),
+             "max_error", m["noise_free_max_error_arcsec"],
+             key="noise_free_max_error_arcsec"),
         _row("max error after calibration, whole field, the paper's centroid alone (arcsec)",
-             "max_error", m["paper_algorithm"]["calibrated_max_error_arcsec"]),
-        _row("subdivision (pixel / random 3 sigma, whole field)", "subdivision",
-             m["subdivision"]),
+             "max_error", m["paper_algorithm"]["calibrated_max_error_arcsec"],
+             key="paper_algorithm.calibrated_max_error_arcsec"),
+        _row("subdivision (pixel / max error after calibration, whole field: the paper's)",
+             "subdivision", m["subdivision_max_error"], pixel_arcsec=px,
+             key="subdivision_max_error"),
+        _row("subdivision by the random 3 sigma (pixel / random 3 sigma, whole field)", None,
+             m["subdivision_three_sigma"], key="subdivision_three_sigma"),
     ]
 
 
@@ -352,6 +463,7 @@ def write_report(r: Results, out: Path) -> Document:
     }
     if r.flight is not None:
         figs |= flight_report.figures(r.flight)
+    figs |= unknowns_report.figures(m)
     for name, fig in figs.items():
         save_figure(fig, out / name)
     blocks = _blocks(r, m)
@@ -363,20 +475,38 @@ def _blocks(r: Results, m: dict) -> list:
     from validation.narrative import narrative
 
     t = m["table"]
-    table = Table(("quantity", "paper", "simulated", "tolerance (paper)", "vs paper",
+    table = Table(("quantity", "paper", "simulated: the preset point",
+                   "over the unknowns: median (5-95 %)", "holds over the unknowns",
+                   "tolerance (paper)", "vs paper",
                    "analytic", "tolerance (analytic)", "vs analytic"),
                   tuple((row["quantity"], _fmt(row["paper"]), _fmt(row["simulated"]),
+                         *unknowns_report.cells(row),
                          _fmt(row["paper_tolerance"]), _fmt(row["vs_paper"]),
                          _fmt(row["analytic"]), _fmt(row["analytic_tolerance"]),
                          _fmt(row["vs_analytic"])) for row in t),
                   caption="The paper's numbers as it states them, beside the simulation's. "
                           "'tolerance (paper)' is the interval the paper's statement allows "
-                          "(half a unit of its last digit, or its own inequality); "
-                          "'analytic' is the formula evaluated with the simulated profile.")
+                          "(half a unit of its last digit, or its own inequality); a figure "
+                          "the paper derives from another (3 sigma from sigma, the "
+                          "subdivision from the 2\" bound) takes that figure's interval "
+                          "through the same derivation. 'fitted': inside the interval, but "
+                          "an input of the row was chosen from the paper's own figure. "
+                          "'analytic' is the formula evaluated with the simulated profile. "
+                          "The preset is one point of what the paper leaves open; 'over the "
+                          "unknowns' is the row over the points of that space (its section "
+                          "below; the white-noise sigma there is A6 with each point's n and "
+                          "A), and the fraction of them inside the paper's interval.")
+    fitted = {row["fitted"]: [] for row in t if row["fitted"]}
+    for row in t:
+        if row["fitted"]:
+            fitted[row["fitted"]].append(row["quantity"])
+    why = Paragraph(" ".join(f"Marked fitted: {'; '.join(rows)}. Why: {reason}."
+                             for reason, rows in fitted.items()))
     tm = r.timing
     return [Heading(f"sunstrip reproduce: {r.scene.name} ({r.plan_name} run; its numbers "
                     f"took {tm.compute_s:.0f} s to compute: {tm.renders} renders "
                     f"{tm.render_s:.0f} s, tolerance Monte Carlo {tm.monte_carlo_s:.0f} s, "
+                    f"the unknowns' space {tm.unknowns_s:.0f} s, "
                     f"analysis {tm.analysis_s:.0f} s)", 1),
-            table, *narrative(r, m),
+            table, *([why] if fitted else []), *narrative(r, m),
             *(flight_report.blocks(r.flight, m) if r.flight is not None else [])]

@@ -2,11 +2,13 @@
 
 :mod:`validation.tolerances` gives sensitivities (centroid shift per unit of each
 assembly error). Here each instrument draws its lens decentre and tilt, CCD tilt and
-rotation and defocus from the scene's 1-sigma ``[tolerances]``, and (``sensor_draw``) its
-own CCD (PRNU / dark-signal map); the caller renders each instrument's calibration and
-test sweeps, and :func:`score_instrument` calibrates and scores it like the paper's
-experiment. :func:`variance_shares` splits the variance of the max error among the
-tolerances. No Mitsuba and no I/O here: the runner is :mod:`sunstrip.tolerance_job`.
+rotation and defocus, its lens's radius, glass melt and centre thickness (the focal
+length follows from the radius and the melt) from the scene's 1-sigma ``[tolerances]``,
+and (``sensor_draw``) its own CCD (PRNU / dark-signal map); the caller renders each
+instrument's calibration and test sweeps, and :func:`score_instrument` calibrates and
+scores it like the paper's experiment. :func:`variance_shares` splits the variance of the
+max error among the tolerances. No Mitsuba and no I/O here: the runner is
+:mod:`sunstrip.tolerance_job`.
 """
 
 from __future__ import annotations
@@ -18,20 +20,29 @@ import numpy as np
 from centroid.registry import EstimatorSpec
 from detector.model import conversion
 from detector.noise import expose_frames
+from scenes import optics
 from scenes.load import replace
 from scenes.schema import Scene
 from validation.experiment import paper_experiment, reference_from_frames
 from validation.sensors import derived_seed
 
 #: The geometric tolerances, in the fixed order of each instrument's draws:
-#: (name in ``[tolerances]``, the scene key the draw is added to).
+#: (name in ``[tolerances]``, the scene key the draw is added to). New ones go at the
+#: end, so an instrument's earlier draws stay what they were. The radius's draw is not
+#: added: it scales R, and sets ``lens.focal_length_mm`` with the melt's index
+#: (:func:`drawn_focal_length_mm`).
 GEOMETRIC = (
     ("lens_decentre_um", "misalignment.lens_decentre_um"),
     ("lens_tilt_deg", "misalignment.lens_tilt_deg"),
     ("ccd_tilt_deg", "misalignment.ccd_tilt_deg"),
     ("ccd_rotation_deg", "misalignment.ccd_rotation_deg"),
     ("defocus_um", "ccd.defocus_um"),
+    ("lens_radius_fraction", "lens.focal_length_mm"),
+    ("melt_index_offset", "lens.melt_index_offset"),
+    ("center_thickness_mm", "lens.center_thickness_mm"),
 )
+#: The tolerance that scales the lens's radius (relative) instead of adding to a key.
+RADIUS = "lens_radius_fraction"
 GEOMETRIC_NAMES = tuple(name for name, _ in GEOMETRIC)
 #: The share of the sensor draw (its fixed pattern and its temporal noise).
 SENSOR = "sensor"
@@ -50,8 +61,10 @@ class Instrument:
     ----------
     index : j, the instrument's number; nothing about it depends on the others or on n
     updates : dotted scene keys (``misalignment.*``, ``ccd.defocus_um``,
-        ``detector.sensor_seed``) and their values: nominal + sigma x z
-    z : the five standard-normal draws, in the order of :data:`GEOMETRIC`
+        ``lens.melt_index_offset``, ``lens.center_thickness_mm``: nominal + sigma x z;
+        ``lens.focal_length_mm``: :func:`drawn_focal_length_mm`; ``detector.sensor_seed``)
+        and their values
+    z : the standard-normal draws, one per entry of :data:`GEOMETRIC`, in its order
     noise_seeds : temporal-noise seeds of its calibration and test exposures
     """
 
@@ -69,6 +82,24 @@ class Instrument:
         return int(self.updates["detector.sensor_seed"])
 
 
+def drawn_focal_length_mm(scene: Scene, radius_scale: float, melt_index_offset: float) -> float:
+    """The focal length (mm) of ``scene``'s lens with its radius scaled and another melt.
+
+    Notes
+    -----
+    The scene's lens has R = f (n - 1), n its glass's relative index at the design
+    wavelength (its own melt's). An instrument's lens is cut to R' = R s (s = 1 +
+    sigma_R z_R) in a melt of index n' (``melt_index_offset``), so
+    f' = R' / (n' - 1) = f s (n - 1) / (n' - 1): exactly f when neither is drawn. Its
+    scene then has R = f' (n' - 1) = R'. The focal length is never drawn on its own.
+    """
+    lens = scene.lens
+    n = lens.design_index
+    n_drawn = float(optics.glass_index(lens.glass, lens.design_wavelength_nm, lens.ext_index,
+                                       melt_index_offset))
+    return float(lens.focal_length_mm * radius_scale * ((n - 1.0) / (n_drawn - 1.0)))
+
+
 def draw_instrument(scene: Scene, j: int) -> Instrument:
     """Instrument j of ``scene``'s tolerances (see :func:`draw_instruments`)."""
     tol = scene.tolerances
@@ -78,7 +109,11 @@ def draw_instrument(scene: Scene, j: int) -> Instrument:
     updates: dict[str, float | int] = {}
     for (name, key), zk in zip(GEOMETRIC, z, strict=True):
         section, leaf = key.split(".")
-        updates[key] = float(inputs[section][leaf] + getattr(tol, name) * zk)
+        if name != RADIUS:
+            updates[key] = float(inputs[section][leaf] + getattr(tol, name) * zk)
+    z_radius = z[GEOMETRIC_NAMES.index(RADIUS)]
+    updates["lens.focal_length_mm"] = drawn_focal_length_mm(
+        scene, 1.0 + tol.lens_radius_fraction * z_radius, updates["lens.melt_index_offset"])
     base = scene.detector.sensor_seed
     updates["detector.sensor_seed"] = derived_seed(base, SENSOR_KEY, j) if tol.sensor_draw \
         else base
@@ -91,9 +126,12 @@ def draw_instruments(scene: Scene, n: int) -> tuple[Instrument, ...]:
 
     Notes
     -----
-    Instrument j draws z = (z_1 .. z_5) ~ N(0, I) from
+    Instrument j draws z = (z_1 .. z_K) ~ N(0, I) from
     ``default_rng(SeedSequence(tolerances.seed, spawn_key=(9, j)))`` in the order of
-    :data:`GEOMETRIC`, and has x_k = x_k,nominal + sigma_k z_k. Its sensor seed is
+    :data:`GEOMETRIC` (K = 8; the first five are those of the five-tolerance draw
+    before the lens's joined), and has x_k = x_k,nominal + sigma_k z_k, except the
+    radius, R' = R (1 + sigma_R z_R), which with the melt's index sets the focal length
+    (:func:`drawn_focal_length_mm`). Its sensor seed is
     ``derived_seed(detector.sensor_seed, 10, j)`` when ``sensor_draw`` (else the scene's),
     its noise seeds ``derived_seed(tolerances.seed, 11, j, 1 / 2)`` (calibration / test).
     Every stream is keyed by j alone: instrument j is the same whatever n.
@@ -263,7 +301,7 @@ class ToleranceMonteCarlo:
         instrument (:class:`InstrumentScore`)
     partner_max_error_arcsec : (n,) instrument j's render with instrument (j + 1) mod n's
         sensor and noise seeds (the pick-freeze sample)
-    z : (n, 5) the standard-normal draws
+    z : (n, K) the standard-normal draws (columns: :data:`GEOMETRIC_NAMES`)
     shares : :func:`variance_shares` of the max error
     compute_s : the instruments' own render and score times (whenever computed; 0 when
         not recorded)

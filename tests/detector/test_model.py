@@ -14,6 +14,7 @@ from detector.model import (
     fixed_pattern,
     peak_snr,
     prnu_sigma,
+    prnu_structure,
     signal_dn,
     signal_for_snr_e,
 )
@@ -24,7 +25,7 @@ from scenes.load import load_scene, replace
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene()
+    return load_scene("feng1987_mono")
 
 
 def _flat(scene, electrons):
@@ -178,3 +179,77 @@ def test_photon_transfer_recovers_gain_and_read_noise(preset):
         assert ptc.gain_e_per_dn == pytest.approx(det.gain_e_per_dn, rel=0.03)
         assert ptc.read_noise_e == pytest.approx(det.read_noise_e, rel=0.03)
         assert (~ptc.used).any()  # the top levels clip and are left out
+
+
+def _patterned(scene, pattern, odd_even=0.0, gradient=0.0, **more):
+    return replace(scene, {"detector.prnu_pattern": pattern,
+                           "detector.prnu_odd_even_fraction": odd_even,
+                           "detector.prnu_gradient_fraction": gradient, **more}).detector
+
+
+@pytest.mark.parametrize("seed, channel", [(1987, 0), (1987, 1), (0, 0), (2**62 + 5, 0)])
+def test_the_white_default_draws_the_maps_of_before(preset, seed, channel):
+    """The code path before the patterns existed, written out: the same maps, bit for bit."""
+    det = replace(preset, {"detector.sensor_seed": seed}).detector
+    assert det.prnu_pattern == "white" and prnu_structure(det, 150) is None
+    key = (3, channel) if channel else (3,)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+    prnu = np.clip(1.0 + prnu_sigma(det, 150) * rng.standard_normal(150), 0.0, None)
+    dark = det.dark_current_e_per_s * det.exposure_time_ms * 1e-3 * np.clip(
+        1.0 + det.dark_nonuniformity_sigma * rng.standard_normal(150), 0.0, None)
+    got = fixed_pattern(det, 150, channel)
+    assert np.array_equal(got.prnu, prnu) and np.array_equal(got.dark_e, dark)
+
+
+def test_an_odd_even_pattern_has_the_asked_gain_difference(preset):
+    n = 20000
+    flat = _patterned(replace(preset, {"detector.prnu_fraction": 0.0}), "odd_even", 0.03)
+    m = fixed_pattern(flat, n).prnu
+    assert (m[1::2].mean() - m[::2].mean()) / m.mean() == pytest.approx(0.03, rel=1e-12)
+    assert np.ptp(m[::2]) == np.ptp(m[1::2]) == 0          # nothing else without white
+    # on the white map (rms 0.1 here): the difference of the two halves' means, within
+    # 4 sigma (sigma = 0.1 x 2 / sqrt(n))
+    det = _patterned(replace(preset, {"detector.prnu_reading": "sigma"}), "odd_even", 0.03)
+    m = fixed_pattern(det, n).prnu
+    assert abs((m[1::2].mean() - m[::2].mean()) / m.mean() - 0.03) < 4 * 0.1 * 2 / np.sqrt(n)
+    # the structure draws nothing: the dark map and the white part are the seed's own
+    white = replace(preset, {"detector.prnu_reading": "sigma"}).detector
+    assert np.array_equal(fixed_pattern(det, n).dark_e, fixed_pattern(white, n).dark_e)
+    assert np.array_equal(m, fixed_pattern(white, n).prnu * prnu_structure(det, n))
+
+
+def test_a_low_frequency_pattern_has_the_asked_gradient(preset):
+    n = 20000
+    u = np.arange(n) / (n - 1)
+    flat = _patterned(replace(preset, {"detector.prnu_fraction": 0.0}), "low_frequency",
+                      gradient=-0.05)
+    m = fixed_pattern(flat, n).prnu
+    assert (m[-1] - m[0]) / m.mean() == pytest.approx(-0.05, rel=1e-12)
+    assert np.polyfit(u, m, 1)[0] == pytest.approx(-0.05, rel=1e-9)    # linear, no more
+    # with white noise of rms 0.1 the fitted slope's error is 0.1 sqrt(12 / n)
+    det = _patterned(replace(preset, {"detector.prnu_reading": "sigma"}), "low_frequency",
+                     gradient=-0.05)
+    slope = np.polyfit(u, fixed_pattern(det, n).prnu, 1)[0]
+    assert abs(slope + 0.05) < 4 * 0.1 * np.sqrt(12 / n)
+    both = _patterned(preset, "odd_even+low_frequency", 0.02, -0.05)
+    g = prnu_structure(both, n)
+    assert g.mean() == pytest.approx(1 + 0.02 * -0.05 / (4 * (n - 1)), rel=1e-12)
+
+
+def test_a_sensor_populations_patterned_maps_repeat_bit_for_bit(preset):
+    from validation.sensors import SENSOR_KEY, derived_seed
+
+    det = _patterned(preset, "odd_even+low_frequency", 0.02, 0.03)
+    seeds = [derived_seed(det.sensor_seed, SENSOR_KEY, j) for j in range(6)]
+
+    def maps():
+        return [fixed_pattern(replace(preset, {
+            "detector.sensor_seed": s, "detector.prnu_pattern": det.prnu_pattern,
+            "detector.prnu_odd_even_fraction": 0.02,
+            "detector.prnu_gradient_fraction": 0.03}).detector, 150).prnu for s in seeds]
+
+    first, again = maps(), maps()
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    # each sensor its own white part over the one structure
+    white = np.stack(first) / prnu_structure(det, 150)
+    assert np.abs(np.corrcoef(white) - np.eye(6)).max() < 0.35

@@ -39,7 +39,7 @@ def _table(csv_path, n):
 def made(tmp_path_factory):
     d = tmp_path_factory.mktemp("gnc")
     run = d / "run"
-    _ok(["render", "feng1987", "--out", run, "--spp", "16", "--angles-deg", "-1.6:1.6:321"])
+    _ok(["render", "feng1987_mono", "--out", run, "--spp", "16", "--angles-deg", "-1.6:1.6:321"])
     _ok(["expose", run, "--realizations", K, "--seed", "1"])
     _ok(["calibrate", run, "--out", d / "cal.json", "--estimator", "truncation_aware"])
     _ok(["error-model", run, "--cal", d / "cal.json", "--out", d / "model.json"])

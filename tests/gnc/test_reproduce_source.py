@@ -22,7 +22,7 @@ def output(tmp_path_factory):
     """A reproduce output's summary.json and the cache entries error-model reads (the same
     requests as reproduce's, at fewer angles and samples)."""
     out = tmp_path_factory.mktemp("repro") / "report"
-    scene = replace(load_scene("feng1987"), {"sweep.count": 161})
+    scene = replace(load_scene("feng1987_mono"), {"sweep.count": 161})
     sizes = dataclasses.replace(QUICK, sweep_spp=8)
     for req in render_requests(scene, sizes):
         if req.label in LABELS:

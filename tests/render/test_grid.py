@@ -19,6 +19,13 @@ from scenes.optics import fresnel_transmittance
 from scenes.spectra import band_samples
 from validation.profile import centroid_px, ideal_lens_strip
 
+
+def geometric(name: str = "feng1987_mono"):
+    """The preset with the geometric image: these tests check the rays (the wave optics
+    are tests/render/test_diffraction.py's)."""
+    return replace(load_scene(name), {"render.diffraction": False})
+
+
 #: The near-ideal lens of the closed-form checks: 1 mm wide, 2 mm thick.
 NEAR_IDEAL = {"lens.aperture_mm": 1.0, "lens.center_thickness_mm": 2.0}
 
@@ -77,7 +84,7 @@ def test_gauss_rules_integrate_polynomials_exactly():
 @pytest.mark.parametrize("spot", [0.0, 0.01])
 def test_grid_weights_integrate_the_suns_irradiance(spot):
     """sum over steps and chord nodes of L dOmega cos(rho) = E (closed form, minus a spot)."""
-    scene = replace(load_scene(), {"sun.sunspot_area_fraction": spot})
+    scene = replace(geometric(), {"sun.sunspot_area_fraction": spot})
     disc = disc_model(scene)
     tracer = StripTracer(scene)
     grid = tracer.image.grid
@@ -103,7 +110,7 @@ def test_grid_weights_integrate_the_suns_irradiance(spot):
 
 
 def test_chord_rule_nodes_avoid_a_spot():
-    scene = replace(load_scene(), {"sun.sunspot_area_fraction": 0.01, "render.disc_steps": 64})
+    scene = replace(geometric(), {"sun.sunspot_area_fraction": 0.01, "render.disc_steps": 64})
     grid = StripTracer(scene).image.grid
     disc = disc_model(scene)
     px = np.sin(grid.psi)[:, None]
@@ -115,7 +122,7 @@ def test_chord_rule_nodes_avoid_a_spot():
 
 
 def test_mono_matches_the_closed_form_to_a_thousandth_of_the_peak():
-    scene = replace(load_scene(), NEAR_IDEAL)
+    scene = replace(geometric(), NEAR_IDEAL)
     strip = StripTracer(scene).render(np.zeros(1), np.arange(1))
     worst, dc = _errors(strip, _ideal(scene, scene.sun.wavelength_nm))
     print(f"\nmono vs closed form: worst {worst[0]:.2e} of the peak, centroid {dc[0]:.1e} px")
@@ -123,7 +130,7 @@ def test_mono_matches_the_closed_form_to_a_thousandth_of_the_peak():
 
 
 def test_band_matches_the_closed_form_to_a_thousandth_of_the_peak():
-    scene = replace(load_scene("feng1987_band"), NEAR_IDEAL)
+    scene = replace(geometric("feng1987"), NEAR_IDEAL)
     spec = scene.spectrum
     lam, scale, weight = band_samples(spec.start_nm, spec.stop_nm, spec.samples,
                                       scene.sun.wavelength_nm, scene.detector.band_width_nm)
@@ -137,7 +144,7 @@ def test_band_matches_the_closed_form_to_a_thousandth_of_the_peak():
 
 
 def test_two_axis_matches_the_closed_form_to_a_thousandth_of_the_peak():
-    scene = replace(load_scene("feng1987_2axis"), NEAR_IDEAL)
+    scene = replace(geometric("feng1987_2axis"), NEAR_IDEAL)
     b = np.deg2rad(1.0)
     tracer = make_tracer(scene)
     x = tracer.render(np.zeros(1), np.arange(1), b, "x")
@@ -149,10 +156,10 @@ def test_two_axis_matches_the_closed_form_to_a_thousandth_of_the_peak():
         assert worst[0] <= 1e-3 and dc[0] <= 1e-4
 
 
-@pytest.mark.parametrize("name", ["feng1987", "feng1987_band", "feng1987_2axis"])
+@pytest.mark.parametrize("name", ["feng1987_mono", "feng1987", "feng1987_2axis"])
 def test_preset_agrees_with_the_monte_carlo_tracer(name):
     """The preset's lens (aberrated, at best focus) against 8 stochastic seeds."""
-    scene = load_scene(name)
+    scene = geometric(name)
     angles, cross = np.deg2rad([-0.8, 0.3, 1.1]), np.deg2rad([0.6, -1.0, 0.2])
     if scene.ccd.channels == "x":
         cross = 0.0
@@ -178,7 +185,7 @@ def test_preset_agrees_with_the_monte_carlo_tracer(name):
 
 def test_vignetting_lens_converges_and_agrees_with_the_monte_carlo_tracer():
     """A lens tilted by 5 deg loses its rim's rays: the grid maps onto the clear aperture."""
-    scene = replace(load_scene(), {"misalignment.lens_tilt_deg": 5.0})
+    scene = replace(geometric(), {"misalignment.lens_tilt_deg": 5.0})
     angles = np.deg2rad([-1.2, 1.2])
     default = StripTracer(scene).render(angles, np.arange(2))
     fine = StripTracer(replace(scene, {"render.aperture_nodes": 48})).render(angles,
@@ -201,7 +208,7 @@ def test_vignetting_lens_converges_and_agrees_with_the_monte_carlo_tracer():
 
 def test_chord_measure_is_exact_for_polynomials_in_the_radiance():
     """The discretised chord measure's mass equals the closed-form chord integral."""
-    scene = load_scene()
+    scene = geometric()
     disc = disc_model(scene)
     psi = np.linspace(-1.5, 1.5, 7)
 
@@ -218,7 +225,7 @@ def test_chord_measure_is_exact_for_polynomials_in_the_radiance():
 
 
 def test_grid_has_the_rays_its_settings_say():
-    scene = replace(load_scene(), {"render.aperture_nodes": 5, "render.chord_nodes": 3,
+    scene = replace(geometric(), {"render.aperture_nodes": 5, "render.chord_nodes": 3,
                                    "render.disc_steps": 40})
     tracer = StripTracer(scene)
     assert tracer.image.rays_per_frame == 5 * 3 * 41

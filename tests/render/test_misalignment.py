@@ -13,7 +13,7 @@ ANGLES = np.deg2rad([-0.8, 0.0, 0.6])
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene()
+    return replace(load_scene("feng1987_mono"), {"render.diffraction": False})   # the rays' image
 
 
 def _centroids(scene):

@@ -13,7 +13,7 @@ from validation.profile import centroid_px
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene()
+    return load_scene("feng1987_mono")
 
 
 def test_dispersion_moves_the_focus_by_f_dn_over_n_minus_one(preset):

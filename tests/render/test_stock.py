@@ -25,7 +25,7 @@ def _power_and_centroid(strips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_stock_path_agrees_with_strip_tracer():
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     stock = stock_path_strips(scene, np.full(STOCK_SEEDS, ANGLE_RAD), spp=STOCK_SPP, seed=0)
     ours = StripTracer(scene).render(np.array([ANGLE_RAD]), np.arange(1))
     p_stock, c_stock = _power_and_centroid(stock)

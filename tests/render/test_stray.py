@@ -12,7 +12,7 @@ ANGLES = np.deg2rad([-0.3, 0.3])
 
 @pytest.fixture(scope="module")
 def preset():
-    return replace(load_scene(), {"render.spp": 512})
+    return replace(load_scene("feng1987_mono"), {"render.spp": 512, "render.diffraction": False})
 
 
 def test_stray_light_off_is_the_clean_strip(preset):

@@ -17,7 +17,7 @@ from validation.profile import centroid_px, ideal_lens_strip
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene()
+    return replace(load_scene("feng1987_mono"), {"render.diffraction": False})   # the rays' image
 
 
 def _normal_transmittance(scene):
@@ -159,12 +159,14 @@ def test_rendered_sunspot_matches_the_analytic_dip(preset):
     assert rendered[1] < 0          # a dark spot on the +x side pulls the centroid to -x
 
 
-def test_the_presets_exposure_puts_snr_300_in_the_rendered_peak():
-    """scenes/feng1987.toml's exposure follows from its delta reading and the render."""
+@pytest.mark.parametrize("name", ["feng1987", "feng1987_mono"])
+def test_the_presets_exposure_puts_snr_300_in_the_rendered_peak(name):
+    """The presets' exposure follows from their delta reading and their render."""
     from detector.model import delta_sigma, exposure_for_snr_ms
+    from render.sweep import make_tracer
 
-    scene = load_scene("feng1987")
-    strip = StripTracer(scene).render(np.array([0.0]), np.arange(1))
+    scene = load_scene(name)
+    strip = make_tracer(scene).render(np.array([0.0]), np.arange(1))
     det = scene.detector
     ms = exposure_for_snr_ms(det, scene.ccd, scene.sun.wavelength_nm, float(strip.max()),
                              1 / delta_sigma(det))

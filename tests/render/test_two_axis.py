@@ -14,7 +14,7 @@ from validation.two_axis import coupling_study
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene()
+    return load_scene("feng1987_mono")
 
 
 def test_zero_cross_angle_equals_the_single_axis_render(preset):

@@ -41,7 +41,7 @@ def _traced_defocus_mm(scene):
 def test_a_20_k_step_moves_the_focus_by_the_expansion_of_housing_and_lens(monkeypatch):
     # the glass's index held: what moves is the housing (CCD) and the scaled lens
     monkeypatch.setitem(thermal.DN_DT, "N-BK7", (0.0,) * 5 + (0.17,))
-    preset = load_scene("feng1987")
+    preset = load_scene("feng1987_mono")
     warm = replace(preset, {"thermal.temperature_c": 40.0})
     moved_um = (_traced_defocus_mm(warm) - _traced_defocus_mm(preset)) * 1e3
     d = preset.ccd_distance_mm
@@ -61,7 +61,7 @@ def test_a_20_k_step_moves_the_focus_by_the_expansion_of_housing_and_lens(monkey
 def test_dn_dt_moves_the_focus_by_f_dn_over_n_minus_1(monkeypatch):
     monkeypatch.setitem(thermal.GLASS_CTE_PER_K, "N-BK7", 0.0)
     monkeypatch.setitem(thermal.HOUSING_CTE_PER_K, "aluminium_6061", 0.0)
-    preset = load_scene("feng1987")
+    preset = load_scene("feng1987_mono")
     warm = replace(preset, {"thermal.temperature_c": 40.0})
     lam = preset.sun.wavelength_nm
     n0 = preset.operating_index_at(lam)
@@ -83,7 +83,7 @@ def test_schott_dn_dt_of_n_bk7_is_about_1e_6_per_kelvin():
 def test_dark_current_doubles_every_six_to_nine_kelvin_near_room_temperature():
     assert 6.0 < thermal.dark_doubling_k(20.0) < 9.0
     assert thermal.dark_current_ratio(20.0) == pytest.approx(1.0)
-    preset = load_scene("feng1987")
+    preset = load_scene("feng1987_mono")
     warm = replace(preset, {"thermal.temperature_c": 20.0 + thermal.dark_doubling_k(20.0)})
     ratio = warm.operating_detector.dark_current_e_per_s / preset.detector.dark_current_e_per_s
     assert ratio == pytest.approx(2.0, rel=1e-3)
@@ -91,14 +91,14 @@ def test_dark_current_doubles_every_six_to_nine_kelvin_near_room_temperature():
 
 
 def test_the_build_temperature_changes_nothing():
-    preset = load_scene("feng1987")
+    preset = load_scene("feng1987_mono")
     assert preset.operating_detector is preset.detector
     assert preset.operating_ccd_distance_mm == preset.ccd_distance_mm
     assert preset.operating_index_at(600.0) == preset.lens.index_at(600.0)
 
 
 def test_air_lengthens_the_focal_length_as_its_index_predicts():
-    preset = load_scene("feng1987")
+    preset = load_scene("feng1987_mono")
     lab = replace(preset, {"source.medium": "air"})
     lam = preset.sun.wavelength_nm
     n_air = air.ciddor_index(lam)
@@ -124,12 +124,12 @@ def test_air_lengthens_the_focal_length_as_its_index_predicts():
 ])
 def test_bad_conditions_are_one_line_naming_the_field(updates, field):
     with pytest.raises(SceneError, match=field.replace(".", r"\.")) as err:
-        replace(load_scene("feng1987"), updates)
+        replace(load_scene("feng1987_mono"), updates)
     assert "\n" not in str(err.value)
 
 
 def test_a_polynomial_profile_is_kept():
-    sc = replace(load_scene("feng1987"), {"source.kind": "collimator",
+    sc = replace(load_scene("feng1987_mono"), {"source.kind": "collimator",
                                           "source.profile": "polynomial",
                                           "source.profile_coefficients": [0.4, 0.6]})
     assert sc.source.profile_coefficients == (0.4, 0.6)

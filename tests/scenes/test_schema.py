@@ -19,11 +19,11 @@ from scenes.load import (
 
 @pytest.fixture(scope="module")
 def preset():
-    return load_scene("feng1987")
+    return load_scene("feng1987_mono")
 
 
 def test_preset_is_the_papers_sensor(preset):
-    assert "feng1987" in presets()
+    assert "feng1987_mono" in presets()
     assert preset.ccd.n_pixels == 150 and preset.ccd.pitch_um == 27.0
     assert preset.lens.focal_length_mm == 96.43
     assert preset.pixel_angle_arcsec == pytest.approx(57.75, abs=0.01)
@@ -156,7 +156,7 @@ def test_no_float_of_a_scene_is_infinite_or_nan(preset, key, value):
 
 
 def test_an_inf_in_a_toml_file_is_refused_before_any_render(tmp_path):
-    text = (PRESET_DIR / "feng1987.toml").read_text()
+    text = (PRESET_DIR / "feng1987_mono.toml").read_text()
     path = tmp_path / "bad.toml"
     path.write_text(text.replace("[lens]\n", "[lens]\nlength_mm = inf\n", 1).replace(
         "\nlength_mm = 20.0", "\n# length_mm", 1))
@@ -211,8 +211,33 @@ def test_bad_tolerances_name_the_key(preset, key, value):
 def test_the_preset_file_documents_every_tolerance():
     from scenes.schema import Tolerances
 
-    text = (PRESET_DIR / "feng1987.toml").read_text()
+    text = (PRESET_DIR / "feng1987_mono.toml").read_text()
     assert "# [tolerances]" in text
     for name, field in Tolerances.model_fields.items():
         assert f"# {name} = " in text, name
         assert str(field.default).lower() in text.split(f"# {name} = ")[1].split()[0]
+
+
+@pytest.mark.parametrize("updates, key", [
+    ({"detector.prnu_pattern": "odd_even"}, "detector.prnu_odd_even_fraction"),
+    ({"detector.prnu_pattern": "odd_even+low_frequency",
+      "detector.prnu_odd_even_fraction": 0.01}, "detector.prnu_gradient_fraction"),
+    ({"detector.prnu_gradient_fraction": 0.02}, "detector.prnu_gradient_fraction"),
+    ({"detector.prnu_pattern": "odd_even", "detector.prnu_odd_even_fraction": 0.3},
+     "detector.prnu_odd_even_fraction"),
+    ({"detector.prnu_pattern": "stripes"}, "detector.prnu_pattern"),
+    ({"lens.melt_index_offset": 0.02}, "lens.melt_index_offset")])
+def test_bad_prnu_patterns_and_melts_name_the_key(preset, updates, key):
+    with pytest.raises(SceneError) as err:
+        replace(preset, updates)
+    assert key in str(err.value) and "\n" not in str(err.value)
+    assert preset.detector.prnu_pattern == "white" and preset.lens.melt_index_offset == 0
+
+
+def test_a_melts_index_sets_the_radius_cut_for_the_focal_length(preset):
+    melt = replace(preset, {"lens.melt_index_offset": 5e-4})
+    n = optics.sellmeier_index(preset.lens.design_wavelength_nm) + 5e-4
+    assert melt.lens.radius_mm == pytest.approx(96.43 * (n - 1), rel=1e-12)
+    lam = preset.sun.wavelength_nm
+    assert melt.operating_index_at(lam) - preset.operating_index_at(lam) == pytest.approx(
+        5e-4, rel=1e-9)

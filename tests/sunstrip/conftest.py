@@ -16,7 +16,7 @@ from sunstrip.render_job import render_manifest
 
 def small_scene(count: int = 300, **updates):
     """The preset with ``count`` stage angles (and any dotted-key updates)."""
-    return replace(load_scene(), {"sweep.count": count, "render.spp": 4} | updates)
+    return replace(load_scene("feng1987_mono"), {"sweep.count": count, "render.spp": 4} | updates)
 
 
 def synthetic_frames(scene) -> dict[str, np.ndarray]:

@@ -30,7 +30,7 @@ def test_coupling_writes_the_worst_figures_and_refuses_one_axis_renders(tmp_path
     assert "cross-axis coupling" in result.output
 
     one = tmp_path / "x"
-    assert runner.invoke(app, ["render", "feng1987", "--out", str(one), "--spp", "4",
+    assert runner.invoke(app, ["render", "feng1987_mono", "--out", str(one), "--spp", "4",
                                "--angles-deg=-1:1:5"]).exit_code == 0
     result = runner.invoke(app, ["coupling", str(one)])
     assert result.exit_code == 2

@@ -18,7 +18,7 @@ def runs(tmp_path_factory):
     for name, angles in (("sweep", "-1.2:1.2:241"), ("three", "-1:1:3"), ("dark", "3:4:21"),
                          ("coarse", "-1.2:1.2:11")):
         out = root / name
-        result = runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "4",
+        result = runner.invoke(app, ["render", "feng1987_mono", "--out", str(out), "--spp", "4",
                                      "--angles-deg", angles])
         assert result.exit_code == 0, result.output
         made[name] = out

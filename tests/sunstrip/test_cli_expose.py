@@ -30,7 +30,7 @@ def load_frames(out):
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     out = tmp_path_factory.mktemp("exp") / "run"
-    args = ["render", "feng1987", "--out", str(out), "--spp", "4",
+    args = ["render", "feng1987_mono", "--out", str(out), "--spp", "4",
             "--angles-deg", f"-1.2:1.2:{FRAME_BLOCK + 45}"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output

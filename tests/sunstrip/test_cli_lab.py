@@ -24,7 +24,7 @@ temperature_c = 25.0
 
 def _lab_scene(tmp_path):
     """The preset's file with its [source] and [thermal] sections replaced by the lab's."""
-    body = resolve_path("feng1987").read_text()
+    body = resolve_path("feng1987_mono").read_text()
     for section in ("source", "thermal"):
         body, n = re.subn(rf"\n\[{section}\][^\n]*\n(?:[^\[\n][^\n]*\n)*", "\n", body)
         assert n == 1, section
@@ -35,7 +35,7 @@ def _lab_scene(tmp_path):
 
 def test_a_collimator_calibration_applies_to_a_sun_sweep(tmp_path):
     lab, sun = tmp_path / "lab", tmp_path / "sun"
-    for config, out, angles in (("feng1987", sun, "-1.19:1.19:120"),
+    for config, out, angles in (("feng1987_mono", sun, "-1.19:1.19:120"),
                                 (str(_lab_scene(tmp_path)), lab, "-1.2:1.2:121")):
         res = runner.invoke(app, ["render", config, "--out", str(out), "--angles-deg", angles])
         assert res.exit_code == 0, res.output

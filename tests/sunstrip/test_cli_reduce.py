@@ -17,7 +17,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("red") / "run"
-    ok = runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "8",
+    ok = runner.invoke(app, ["render", "feng1987_mono", "--out", str(out), "--spp", "8",
                              "--angles-deg", "-1.0:1.0:241"])
     assert ok.exit_code == 0, ok.output
     return out
@@ -192,7 +192,7 @@ def test_calibrate_and_reduce_give_the_reports_numbers_on_the_same_data(tmp_path
     cal_run, test_run = tmp_path / "cal", tmp_path / "test"
     for out, angles, seed in ((cal_run, "-1.2:1.2:241", "0"), (test_run, "-1.19:1.19:239",
                                                                 "1")):
-        assert runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "16",
+        assert runner.invoke(app, ["render", "feng1987_mono", "--out", str(out), "--spp", "16",
                                    "--angles-deg", angles, "--seed", seed]).exit_code == 0
         assert runner.invoke(app, ["expose", str(out), "--realizations", "2", "--seed",
                                    seed]).exit_code == 0
@@ -209,7 +209,7 @@ def test_calibrate_and_reduce_give_the_reports_numbers_on_the_same_data(tmp_path
     cal_angle, cal_dn, cal_flags, frames = load(cal_run)
     test_angle, test_dn, test_flags, _ = load(test_run)
     exp = paper_experiment(cal_dn, cal_flags, cal_angle, test_dn, test_flags, test_angle,
-                           load_scene("feng1987"), spec=EstimatorSpec(name="truncation_aware"),
+                           load_scene("feng1987_mono"), spec=EstimatorSpec(name="truncation_aware"),
                            reference=reference_from_frames(frames))
     report_err = exp.calibrated_arcsec.ravel()
     assert np.array_equal(np.isnan(cli_err), np.isnan(report_err))
@@ -223,7 +223,7 @@ def test_a_full_disk_names_the_file_asked_for(tmp_path, monkeypatch):
     import os
 
     run = tmp_path / "run"
-    assert runner.invoke(app, ["render", "feng1987", "--out", str(run), "--spp", "4",
+    assert runner.invoke(app, ["render", "feng1987_mono", "--out", str(run), "--spp", "4",
                                "--angles-deg", "-1.0:1.0:121"]).exit_code == 0
 
     def full(fd):

@@ -16,7 +16,7 @@ runner = CliRunner()
 
 
 def _small_scene(tmp_path, **render):
-    data = tomllib.loads((PRESET_DIR / "feng1987.toml").read_text())
+    data = tomllib.loads((PRESET_DIR / "feng1987_mono.toml").read_text())
     data["sweep"] = {"start_deg": -1.2, "stop_deg": 1.2, "count": 13}
     data["render"] = {"spp": 8, "seed": 3, "batch_frames": 4} | render
     path = tmp_path / "small.toml"
@@ -104,9 +104,9 @@ def test_spp_and_angle_options(tmp_path):
 
 @pytest.mark.parametrize(("args", "needle"), [
     (["render", "no/such.toml", "--out", "x"], "no such scene file"),
-    (["render", "feng1987", "--out", "x", "--angles-deg", "1:2"], "--angles-deg"),
-    (["render", "feng1987", "--out", "x", "--angles-deg", "-95:0:5"], "sweep.start_deg"),
-    (["render", "feng1987", "--out", "x", "--spp", "0"], "render.spp"),
+    (["render", "feng1987_mono", "--out", "x", "--angles-deg", "1:2"], "--angles-deg"),
+    (["render", "feng1987_mono", "--out", "x", "--angles-deg", "-95:0:5"], "sweep.start_deg"),
+    (["render", "feng1987_mono", "--out", "x", "--spp", "0"], "render.spp"),
     (["inspect", "does-not-exist"], "manifest.json: missing"),
 ])
 def test_bad_input_is_one_line_and_nonzero(tmp_path, monkeypatch, args, needle):
@@ -146,11 +146,11 @@ def test_version_debug_and_no_markup_in_echoed_values(tmp_path):
 
     result = runner.invoke(app, ["--version"])
     assert result.exit_code == 0 and result.output.strip() == f"sunstrip {__version__}"
-    bad = runner.invoke(app, ["render", "feng1987", "--out", str(tmp_path / "r"),
+    bad = runner.invoke(app, ["render", "feng1987_mono", "--out", str(tmp_path / "r"),
                               "--angles-deg", "a:b:c"])
     assert bad.exit_code == 2 and "'a:b:c'" in bad.output          # no emoji for :b:
     assert len(bad.output.strip().splitlines()) == 1
-    deep = runner.invoke(app, ["--debug", "render", "feng1987", "--out", str(tmp_path / "r"),
+    deep = runner.invoke(app, ["--debug", "render", "feng1987_mono", "--out", str(tmp_path / "r"),
                                "--angles-deg", "a:b:c"])
     assert deep.exit_code == 2 and "Traceback" in deep.output and "ValueError" in deep.output
     for command, word in (("expose", "[detector]"), ("trade", "[vary]")):
@@ -160,8 +160,8 @@ def test_version_debug_and_no_markup_in_echoed_values(tmp_path):
 
 @pytest.mark.parametrize(("command", "target", "left"), [
     (["expose", "{run}"], "sunstrip.expose_job.run_expose", "previous exposure"),
-    (["render", "feng1987", "--out", "{tmp}/r", "--spp", "4"], "sunstrip.render_job.run_render",
-     "resumes"),
+    (["render", "feng1987_mono", "--out", "{tmp}/r", "--spp", "4"],
+     "sunstrip.render_job.run_render", "resumes"),
     (["trade", "{study}", "--out", "{tmp}/t"], "sunstrip.trade_job.run_trade", "cached"),
 ])
 def test_an_interrupt_says_what_it_left(tmp_path, monkeypatch, command, target, left):

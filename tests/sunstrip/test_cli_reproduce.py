@@ -15,6 +15,8 @@ KEYS = {"pixel_angle_arcsec", "fov_deg", "n_positions", "pixels_covered", "norma
         "edge_max_error_arcsec", "centroid_sigma_arcsec", "predicted_delta_arcsec",
         "crlb_sigma_arcsec", "s_curve_pp_arcsec", "uncalibrated_max_error_arcsec",
         "calibrated_max_error_arcsec", "calibrated_3sigma_arcsec", "subdivision",
+        "subdivision_max_error", "subdivision_three_sigma", "calibrated_p99_error_arcsec",
+        "calibrated_rms_error_arcsec", "systematic_rms_arcsec",
         "field_half_deg", "noise_free_max_error_arcsec", "calibrated_max_error_untruncated_arcsec"}
 NESTED = {"sensor_monte_carlo": {"sensors", "max_error_p50_arcsec", "max_error_p95_arcsec",
                                  "three_sigma_p50_arcsec"},
@@ -23,17 +25,19 @@ NESTED = {"sensor_monte_carlo": {"sensors", "max_error_p50_arcsec", "max_error_p
           "transfer": {"lab_source", "max_error_arcsec", "self_max_error_arcsec"},
           "thermal": {"temperatures_c", "max_error_arcsec", "compensated_max_error_arcsec"},
           "tolerance_monte_carlo": {"instruments", "max_error_p50_arcsec",
-                                    "max_error_p95_arcsec", "dominant"}}
+                                    "max_error_p95_arcsec", "dominant"},
+          "unknowns": {"points", "parameters", "rows", "shares", "conditional"}}
 FIGURES = ("fig4_output_5arcmin.png", "fig5_output_60arcsec.png", "error_vs_angle.png",
            "error_by_estimator.png", "sensor_monte_carlo.png", "s_curve.png",
            "sigma_vs_delta.png", "efficiency.png", "fixed_error.png", "invariance.png",
-           "asymmetry.png", "thermal_sweep.png", "tolerance_monte_carlo.png")
+           "asymmetry.png", "thermal_sweep.png", "tolerance_monte_carlo.png",
+           "unknowns_threshold.png", "unknowns_shares.png")
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro") / "report"
-    result = runner.invoke(app, ["reproduce", "--quick", "--out", str(out)])
+    result = runner.invoke(app, ["reproduce", "feng1987_mono", "--quick", "--out", str(out)])
     assert result.exit_code == 0, result.output
     return out
 
@@ -50,9 +54,33 @@ def test_summary_has_the_keys_and_the_table(report):
     assert s["readings"] == s["readings"] | {"delta": "three_sigma", "prnu": "max_deviation"}
     assert s["readings"]["peak_snr"] == pytest.approx(300, rel=0.02)
     for row in s["table"]:
-        assert set(row) == {"quantity", "paper", "simulated", "paper_tolerance", "vs_paper",
-                            "analytic", "analytic_tolerance", "vs_analytic"}
+        assert set(row) == {"quantity", "key", "paper", "simulated", "paper_tolerance",
+                            "vs_paper", "fitted", "analytic", "analytic_tolerance",
+                            "vs_analytic", "unknowns"}
+        # "fitted" only where an input was chosen from the paper's figure, and only inside
+        assert row["vs_paper"] in (True, False, None) if row["fitted"] is None \
+            else row["vs_paper"] in ("fitted", False)
     rows = {r["quantity"]: r for r in s["table"]}
+    # the paper's subdivision: the pixel over the largest corrected error
+    px, worst = s["pixel_angle_arcsec"], s["calibrated_max_error_arcsec"]
+    assert s["subdivision_max_error"] == pytest.approx(px / worst, rel=1e-12)
+    assert s["subdivision"] == s["subdivision_max_error"]
+    assert s["subdivision_three_sigma"] == pytest.approx(px / s["calibrated_3sigma_arcsec"])
+    sub = next(r for r in s["table"] if r["quantity"].startswith("subdivision (pixel / max"))
+    assert sub["simulated"] == s["subdivision_max_error"] and sub["paper"] == "30"
+    whole = next(r for r in s["table"] if r["quantity"].startswith("max error after "
+                                                                   "calibration, whole field +-"))
+    assert sub["vs_paper"] == whole["vs_paper"]          # one rule: p / max against p / 2"
+    # beside the max: a high percentile and the systematic residual
+    assert 0 < s["calibrated_p99_error_arcsec"] <= worst
+    assert 0 < s["systematic_rms_arcsec"] <= s["calibrated_rms_error_arcsec"] <= worst
+    # the random rows' noise level was chosen from the paper's figure: fitted, not "yes"
+    sigma = rows["random sigma, preset noise (arcsec; first-order propagation)"]
+    three = rows["3 sigma (random) after calibration, whole field (arcsec)"]
+    assert sigma["fitted"] and three["fitted"] and sigma["vs_paper"] is not True
+    lo, hi = (float(x) for x in sigma["paper_tolerance"].split("-"))
+    assert three["paper_tolerance"] == f"{3 * lo:.4g}-{3 * hi:.4g}"
+    assert (lo <= sigma["simulated"] <= hi) == (sigma["vs_paper"] == "fitted")
     a6 = rows["random sigma, white noise delta = 1/100 as 1 sigma (arcsec; A6)"]
     assert a6["vs_analytic"] and abs(a6["simulated"] / a6["analytic"] - 1) <= 0.1
     edge = rows["edge method: max error after calibration (arcsec)"]
@@ -91,6 +119,8 @@ def test_report_in_markdown_and_html_with_the_same_table(report):
     s = json.loads((report / "summary.json").read_text())
     for row in s["table"]:
         assert row["quantity"] in md and html_escape(row["quantity"]) in html
+    if any(row["vs_paper"] == "fitted" for row in s["table"]):
+        assert "| fitted |" in md and "Marked fitted: random sigma, preset noise" in md
     for name in FIGURES:
         assert (report / name).read_bytes()[:4] == b"\x89PNG"
         assert name in md and name in html
@@ -108,7 +138,7 @@ def test_second_run_reads_the_renders_from_the_cache(report, monkeypatch):
 
     monkeypatch.setattr(plan, "run_render", no_render)
     monkeypatch.setattr(render.tracer.StripTracer, "__init__", no_tracer)
-    result = runner.invoke(app, ["reproduce", "--quick", "--out", str(report)])
+    result = runner.invoke(app, ["reproduce", "feng1987_mono", "--quick", "--out", str(report)])
     assert result.exit_code == 0, result.output
     title = (report / "report.md").read_text().splitlines()[0]
     first = json.loads((report / "summary.json").read_text())

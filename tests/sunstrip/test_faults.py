@@ -51,7 +51,7 @@ def _one_line_error(stderr: str) -> str:
 
 def test_two_renders_of_different_configurations_at_once(tmp_path):
     out = tmp_path / "run"
-    procs = [_cli("render", "feng1987", "--out", out, "--spp", spp, "--angles-deg",
+    procs = [_cli("render", "feng1987_mono", "--out", out, "--spp", spp, "--angles-deg",
                   "-1.2:1.2:2001") for spp in (4, 5)]
     results = [(p.wait(), *p.communicate()) for p in procs]
     codes = sorted(r[0] for r in results)
@@ -68,7 +68,7 @@ def test_kill_9_during_a_render_leaves_the_previous_dataset(tmp_path, runs):
     out = runs.make_run(tmp_path / "run", runs.small_scene(300))
     run_expose(out, realizations=2, workers=1)
     before = runs.listing(out)
-    proc = _cli("render", "feng1987", "--out", out, "--spp", "4", "--angles-deg",
+    proc = _cli("render", "feng1987_mono", "--out", out, "--spp", "4", "--angles-deg",
                 "-1.2:1.2:4001", "--force")
     assert _kill_when(proc, lambda: any(out.glob(".partial-*/batch_*.npy")))
     assert runs.listing(out) == before | {
@@ -108,7 +108,7 @@ def test_kill_9_during_a_reduce_leaves_the_previous_angles(tmp_path, runs):
 
 def test_force_removes_the_exposure_and_what_was_made_from_it(tmp_path, runs):
     out = tmp_path / "run"
-    args = ["render", "feng1987", "--out", str(out), "--spp", "4", "--angles-deg",
+    args = ["render", "feng1987_mono", "--out", str(out), "--spp", "4", "--angles-deg",
             "-1.2:1.2:61"]
     assert runner.invoke(app, args).exit_code == 0
     assert runner.invoke(app, ["expose", str(out), "--realizations", "2"]).exit_code == 0
@@ -140,7 +140,7 @@ def test_a_nan_pixel_is_flagged_and_never_a_valid_angle(tmp_path, monkeypatch):
 
     monkeypatch.setattr(render_job, "render_batches", with_nan)
     out = tmp_path / "run"
-    assert runner.invoke(app, ["render", "feng1987", "--out", str(out), "--spp", "4",
+    assert runner.invoke(app, ["render", "feng1987_mono", "--out", str(out), "--spp", "4",
                                "--angles-deg", "-0.5:0.5:40"]).exit_code == 0
     assert json.loads((out / "manifest.json").read_text())["non_finite_pixels"] == 2
     for source in ("irradiance", "exposed"):

@@ -12,7 +12,7 @@ from validation.trade import analytic_strips
 
 
 def test_flight_results_cover_transfer_band_and_thermal():
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     sizes = dataclasses.replace(QUICK, band_transfer=True, flight_count=121)
     r = {}
     for req in flight_requests(scene, sizes):

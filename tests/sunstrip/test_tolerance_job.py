@@ -18,7 +18,7 @@ ARRAYS = ("max_error_arcsec", "three_sigma_arcsec", "max_error_untruncated_arcse
 def serial(tmp_path_factory):
     cache = tmp_path_factory.mktemp("tolerance-serial")
     seen = []
-    mc = run_tolerance_monte_carlo(load_scene(), cache, **TINY,
+    mc = run_tolerance_monte_carlo(load_scene("feng1987_mono"), cache, **TINY,
                                    progress=lambda done, total: seen.append((done, total)))
     return cache, mc, seen
 
@@ -38,7 +38,7 @@ def test_every_instrument_is_rendered_scored_and_cached(serial):
 
 def test_two_workers_give_the_same_result_bit_for_bit(serial, tmp_path):
     _, mc, _ = serial
-    two = run_tolerance_monte_carlo(load_scene(), tmp_path, **TINY, workers=2)
+    two = run_tolerance_monte_carlo(load_scene("feng1987_mono"), tmp_path, **TINY, workers=2)
     for name in ARRAYS:
         assert np.array_equal(getattr(two, name), getattr(mc, name)), name
     assert two.instruments == mc.instruments
@@ -55,7 +55,7 @@ def test_a_rerun_renders_and_computes_nothing(serial, monkeypatch):
 
     monkeypatch.setattr(plan, "run_render", fail)
     monkeypatch.setattr(tolerance_job, "compute_instrument", fail)
-    again = run_tolerance_monte_carlo(load_scene(), cache, **TINY)
+    again = run_tolerance_monte_carlo(load_scene("feng1987_mono"), cache, **TINY)
     for name in ARRAYS:
         assert np.array_equal(getattr(again, name), getattr(mc, name)), name
 
@@ -69,7 +69,8 @@ def test_more_realizations_rescore_the_cached_renders(serial, monkeypatch):
         raise AssertionError("rendered again")
 
     monkeypatch.setattr(plan, "run_render", no_render)
-    more = run_tolerance_monte_carlo(load_scene(), cache, **(TINY | {"realizations": 3}))
+    more = run_tolerance_monte_carlo(load_scene("feng1987_mono"), cache,
+                                     **(TINY | {"realizations": 3}))
     assert not np.array_equal(more.three_sigma_arcsec, mc.three_sigma_arcsec)
     assert len(list((cache / RESULTS).glob("*.json"))) == 6
 
@@ -77,5 +78,5 @@ def test_more_realizations_rescore_the_cached_renders(serial, monkeypatch):
 def test_impossible_sizes_are_refused_before_any_render(tmp_path):
     for bad in ({"instruments": 0}, {"realizations": 1}, {"cal_count": 2}):
         with pytest.raises(ValueError):
-            run_tolerance_monte_carlo(load_scene(), tmp_path, **(TINY | bad))
+            run_tolerance_monte_carlo(load_scene("feng1987_mono"), tmp_path, **(TINY | bad))
     assert not list(tmp_path.glob("tol*"))

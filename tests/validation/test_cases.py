@@ -12,7 +12,7 @@ from validation.profile import ideal_lens_strip
 
 @pytest.fixture(scope="module")
 def scene():
-    return load_scene()
+    return load_scene("feng1987_mono")
 
 
 def _strip(scene, centre_px, aperture_mm=None):

@@ -17,7 +17,7 @@ ARCSEC = np.deg2rad(1 / 3600)
 @pytest.fixture(scope="module")
 def sweep():
     """Closed-form strips over +-1.2 deg (the lens as f tan(angle)), and their angles."""
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     d = disc_model(scene)
     n, pitch_mm, f_mm = scene.ccd.n_pixels, scene.ccd.pitch_um * 1e-3, scene.lens.focal_length_mm
     angle = np.deg2rad(np.linspace(-1.2, 1.2, 241))
@@ -42,7 +42,7 @@ def _reduction(name, strips, scene):
 
 def test_the_same_distance_scores_the_calibration_residual_only(sweep):
     angle, strips = sweep
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     at_1au = strips()
     others = [("1 AU", 1.0, at_1au, angle), ("perihelion", 0.983, strips(1.017), angle)]
     result = effects.solar_distance(at_1au, angle, others, scene,

@@ -32,7 +32,7 @@ def angles():
 
 
 def test_a_lab_identical_to_flight_transfers_without_loss(angles):
-    sun = load_scene()
+    sun = load_scene("feng1987_mono")
     cal, ref = _sweep(sun, angles[0], 1)
     test, _ = _sweep(sun, angles[1], 2)
     t = flight.transfer("same", cal, ref, cal, ref, {"1 AU": test}, SPEC)
@@ -41,7 +41,7 @@ def test_a_lab_identical_to_flight_transfers_without_loss(angles):
 
 
 def test_a_uniform_collimator_transfers_worse_than_the_sun_calibrates_itself(angles):
-    sun = load_scene()
+    sun = load_scene("feng1987_mono")
     lab_scene = replace(sun, {"source.kind": "collimator", "source.profile": "uniform"})
     lab, lab_ref = _sweep(lab_scene, angles[0], 1)
     own, own_ref = _sweep(sun, angles[0], 1)
@@ -51,7 +51,7 @@ def test_a_uniform_collimator_transfers_worse_than_the_sun_calibrates_itself(ang
 
 
 def test_the_compensated_table_interpolates_linearly_in_temperature(angles):
-    sun = load_scene()
+    sun = load_scene("feng1987_mono")
     a, _ = _sweep(sun, angles[0], 1)
     cal = flight.calibrate(a, SPEC, reference_from_frames(_strips(sun, angles[0])))
     test, _ = _sweep(sun, angles[1], 2)
@@ -67,7 +67,7 @@ def test_the_compensated_table_interpolates_linearly_in_temperature(angles):
 
 
 def test_thermal_sweep_with_one_temperature_everywhere_is_the_experiment(angles):
-    sun = load_scene()
+    sun = load_scene("feng1987_mono")
     cal, ref = _sweep(sun, angles[0], 1)
     test, _ = _sweep(sun, angles[1], 2)
     th = flight.thermal_sweep({t: (cal, ref) for t in (-20.0, 20.0, 60.0)},

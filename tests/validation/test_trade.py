@@ -26,7 +26,7 @@ def _study(tmp_path, text: str) -> Path:
 
 @pytest.mark.parametrize("angle_deg", [0.0, 0.37, -1.1])
 def test_analytic_strips_are_the_exact_pixel_average_of_the_ideal_lens(angle_deg):
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     angle = math.radians(angle_deg)
     radius = sunlib.semidiameter_rad(scene.sun.au)
     coeffs = scene.sun.limb_coefficients
@@ -41,7 +41,7 @@ def test_analytic_strips_are_the_exact_pixel_average_of_the_ideal_lens(angle_deg
 
 
 def test_analytic_band_power_is_the_transmitted_sunlight():
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     strip = analytic_strips(scene, np.zeros(1))[0]
     power = strip.sum() * scene.ccd.pitch_um * 1e-3
     incident = scene.sun.spectral_irradiance_w_m2_nm * scene.lens.aperture_mm
@@ -61,7 +61,7 @@ lens.focal_length_mm = [80.0, 96.43, 120.0]
     p = plan.points[-1]
     assert (p.scene.ccd.pitch_um, p.scene.lens.focal_length_mm, p.spec.name) \
         == (27.0, 120.0, "windowed")
-    assert plan.base_design.scene == load_scene()
+    assert plan.base_design.scene == load_scene("feng1987")
     zipped = plan_study(_study(tmp_path, """
 combine = "zip"
 [fixed]
@@ -122,7 +122,7 @@ def test_point_hash_follows_everything_that_changes_the_figures(tmp_path):
 
 
 def test_analytic_point_figures_are_finite_and_repeatable():
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     figs = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
     assert tuple(figs) == FIGURES
     assert figs == evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
@@ -136,7 +136,7 @@ def test_analytic_point_figures_are_finite_and_repeatable():
 
 
 def test_a_longer_focal_length_narrows_the_field_and_the_pixel_angle():
-    scene = load_scene()
+    scene = load_scene("feng1987_mono")
     long = replace(scene, {"lens.focal_length_mm": 150.0})
     a = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
     b = evaluate_point(long, EstimatorSpec(), TINY, analytic_strips)
@@ -145,7 +145,7 @@ def test_a_longer_focal_length_narrows_the_field_and_the_pixel_angle():
 
 
 def test_a_saturating_design_gives_nan_calibrated_figures_not_a_failure():
-    scene = replace(load_scene(), {"detector.attenuation_od": 4.0})
+    scene = replace(load_scene("feng1987_mono"), {"detector.attenuation_od": 4.0})
     figs = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
     assert figs["peak_fill"] > 1 and math.isnan(figs["calibrated_max_error_arcsec"])
 
@@ -161,7 +161,7 @@ def test_lab_keys_calibrate_on_the_lab_and_test_on_the_flight(tmp_path):
     from validation.trade_schema import Settings, plan_study
 
     study = tmp_path / "lab.toml"
-    study.write_text('base = "feng1987"\n[fixed]\n"lab.source.kind" = "collimator"\n'
+    study.write_text('base = "feng1987_mono"\n[fixed]\n"lab.source.kind" = "collimator"\n'
                      '[vary]\n"lab.source.profile" = ["solar", "uniform"]\n'
                      '"lab.source.medium" = ["vacuum"]\n')
     plan = plan_study(study)
@@ -183,6 +183,6 @@ def test_a_lab_key_outside_the_source_and_temperature_is_refused(tmp_path):
     from validation.trade_schema import StudyError, plan_study
 
     study = tmp_path / "lab.toml"
-    study.write_text('base = "feng1987"\n[vary]\n"lab.ccd.pitch_um" = [13.5]\n')
+    study.write_text('base = "feng1987_mono"\n[vary]\n"lab.ccd.pitch_um" = [13.5]\n')
     with pytest.raises(StudyError, match=r"vary\.lab\.ccd\.pitch_um: a lab key sets"):
         plan_study(study)
