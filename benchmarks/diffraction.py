@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/diffraction.py [--repeats 3] [--count 901] [--band]
+    python benchmarks/diffraction.py [--repeats 3] [--count 901]
 
 Each contender renders the preset's sweep (``--count`` stage angles over +-1.2 deg,
 :func:`render.sweep.render_sweep`) in its own spawned process, so its time includes the
@@ -11,7 +11,8 @@ each, alternating, and the minimum and median are printed. ``geometric`` is
 ``render.diffraction = false`` (the deterministic integrator before wave optics, 16
 aperture nodes); ``diffracted`` the default (the centroid image on 1/16-pixel bins with
 4 aperture nodes, each frame's pupil fan of 2048 rays, its LSF by FFT, the
-convolution). ``--band`` does the same for the band preset (8 wavelength samples).
+convolution), for the fast monochrome variant and for the reference, the band preset (8
+wavelength samples, each its own LSF).
 """
 
 from __future__ import annotations
@@ -48,9 +49,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--count", type=int, default=901)
-    parser.add_argument("--band", action="store_true", help="also the band preset")
     args = parser.parse_args(argv)
-    presets = ["feng1987", "feng1987_band"] if args.band else ["feng1987"]
+    presets = ["feng1987_mono", "feng1987"]
     print(f"{'preset':16} {'contender':11} {'min s':>7} {'median s':>9} {'runs':>24}")
     for preset in presets:
         times: dict[bool, list[float]] = {False: [], True: []}

@@ -226,6 +226,11 @@ class WaveImage:
         ct, st = np.cos(s.ccd_tilt_rad), np.sin(s.ccd_tilt_rad)
         self.ccd_axis = np.array([ct, 0.0, st])
         self.step_mm = self.chief.bin_mm * float(np.cos(s.ccd_rotation_rad))
+        # the wave is taken where it leaves the lens; a CCD window is unfolded (_fans)
+        self.wave_program = tuple(st_ for st_ in tracer.programs[0]
+                                  if st_[0] in ("front", "back"))
+        self.plate_mm = tracer.window.thickness_mm * (1.0 - 1.0 / s.index) \
+            if tracer.window is not None else 0.0
 
     @property
     def rays_per_frame(self) -> int:
@@ -287,43 +292,59 @@ class WaveImage:
         f = lane // m
         lo, hi = dr.gather(mi.Float, bounds, 2 * f), dr.gather(mi.Float, bounds, 2 * f + 1)
         a = lo + dr.gather(mi.Float, share, lane - f * m) * (hi - lo)
-        out, transmittance, active = tr.through_lens(tr.stop_ray(towards(f), a),
-                                                     tr.programs[0])
-        x, forward = tr.ccd_x(out)
-        dr.eval(out.o, out.d, transmittance, active, x, forward)
-        o = np.stack([v.numpy() for v in (out.o.x, out.o.y, out.o.z)], 1).astype(float)
-        d = np.stack([v.numpy() for v in (out.d.x, out.d.y, out.d.z)], 1).astype(float)
-        live = (active.numpy() & forward.numpy()).reshape(n, m)
+        ray = tr.stop_ray(towards(f), a)
+        out, transmittance, active = tr.through_lens(ray, self.wave_program)
+        dr.eval(out.o, out.d, transmittance, active)
+        o, d = _vectors(out.o, n, m), _vectors(out.d, n, m)
+        live = active.numpy().reshape(n, m) & (d[..., 2] < 0)
         w = transmittance.numpy().astype(float).reshape(n, m)
-        return self._fans(o.reshape(n, m, 3), d.reshape(n, m, 3), w, live,
-                          x.numpy().astype(float).reshape(n, m)[:, -1])
+        land_o, land_d = o, d
+        if self.plate_mm:             # where the rays land: through the window as well
+            full, _, through = tr.through_lens(ray, tr.programs[0])
+            dr.eval(full.o, full.d, through)
+            land_o, land_d = _vectors(full.o, n, m), _vectors(full.d, n, m)
+            live &= through.numpy().reshape(n, m)
+        return self._fans(o, d, w, live, land_o, land_d)
 
-    def _fans(self, o, d, w, live, chief_x_row) -> list[PupilFan]:
-        """Each frame's rays (n, m, ...) as a :class:`PupilFan` (the last is the chief ray)."""
+    def _fans(self, o, d, w, live, land_o, land_d) -> list[PupilFan]:
+        """Each frame's rays (n, m, ...) as a :class:`PupilFan` (the last is the chief ray).
+
+        ``o, d`` leave the lens (the wave's rays), ``land_o, land_d`` the last surface
+        before the CCD (a window's, if any; else the same rays). A window (a plane-parallel
+        plate of thickness t and index n) is unfolded: its rays' wave is the lens's with
+        the CCD moved towards the lens by t (1 - 1/n) (the plate's own spherical
+        aberration, t (n^2 - 1) / (8 n^3) (D / 2 f)^4 = 0.3 nm for the 0.7 mm plate at
+        F/9.6, is left out): the wave is taken above the plate, where no ray has crossed
+        another.
+        """
         s = self.tracer.setup
         if not live[:, -1].all() or (live[:, :-1].sum(axis=1) < 16).any():
             raise RuntimeError("render.diffraction: a frame's centre direction does not get "
                                "through the lens")
-        chief_o, chief_d = o[:, -1], d[:, -1]
-        o = np.where(live[..., None], o, chief_o[:, None])     # lost rays: harmless values
-        d = np.where(live[..., None], d, chief_d[:, None])
+        keep = live[..., None]
+        o, d = np.where(keep, o, o[:, -1:]), np.where(keep, d, d[:, -1:])   # lost rays:
+        land_o = np.where(keep, land_o, land_o[:, -1:])                      # harmless
+        land_d = np.where(keep, land_d, land_d[:, -1:])
         plane = np.where(live, o[..., 2], np.inf).min(axis=1)
         xi = o[..., 0] + (plane[:, None] - o[..., 2]) * d[..., 0] / d[..., 2]
-        # the chief ray's landing: its row coordinate as the grid computes it (float32),
-        # the point on the CCD plane along the ray for the rest
-        ref = self.ccd_axis[None, :] * (chief_x_row * np.cos(s.ccd_rotation_rad))[:, None]
-        start = chief_o + ((plane - chief_o[:, 2]) / chief_d[:, 2])[:, None] * chief_d
-        ref[:, 1] = start[:, 1] + (ref[:, 2] - start[:, 2]) * chief_d[:, 1] / chief_d[:, 2]
-        # every ray's landing along the row, in float64 alike, for the mean's offset
         normal = np.array([-self.ccd_axis[2], 0.0, self.ccd_axis[0]])
-        hit = o - ((o @ normal) / (d @ normal))[..., None] * d
+        # the reference: the chief ray on the (unfolded) CCD plane, n . p = plate shift
+        co, cd = o[:, -1], d[:, -1]
+        ref = co + ((self.plate_mm - co @ normal) / (cd @ normal))[:, None] * cd
+        # every ray's landing on the CCD along the row, for the mean landing's offset
+        hit = land_o - ((land_o @ normal) / (land_d @ normal))[..., None] * land_d
         row = (hit @ self.ccd_axis) / np.cos(s.ccd_rotation_rad)
         fans = []
         for k in range(len(o)):
-            keep = live[k, :-1]
-            offset = float(np.average(row[k, :-1][keep], weights=w[k, :-1][keep])
+            rays = live[k, :-1]
+            offset = float(np.average(row[k, :-1][rays], weights=w[k, :-1][rays])
                            - row[k, -1])
-            fans.append(PupilFan(xi_mm=xi[k, :-1][keep], direction=d[k, :-1][keep],
-                                 power=w[k, :-1][keep], reference_mm=ref[k],
+            fans.append(PupilFan(xi_mm=xi[k, :-1][rays], direction=d[k, :-1][rays],
+                                 power=w[k, :-1][rays], reference_mm=ref[k],
                                  plane_z_mm=float(plane[k]), mean_offset_mm=offset))
         return fans
+
+
+def _vectors(v, n: int, m: int) -> np.ndarray:
+    """A Dr.Jit Vector3f of n x m lanes as a float64 (n, m, 3) array."""
+    return np.stack([c.numpy() for c in (v.x, v.y, v.z)], -1).astype(float).reshape(n, m, 3)

@@ -50,12 +50,11 @@ class UnknownsPlan:
     levels: tuple[tuple[str, tuple], ...]
 
 
-#: The full run: every focal length and distance level, the Sun alone (3 x 3 band levels,
-#: 752 frames each, about 3.5 minutes of band rendering on two cores; the lamp would
-#: double it).
+#: The full run: every focal length, distance and spectrum level (3 x 3 x 2 band levels,
+#: 752 frames each, about 7 minutes of band rendering on two cores, cached).
 FULL = UnknownsPlan("full", 64, 301, 451, (("focal_length_fraction", (-0.005, 0.0, 0.005)),
                                            ("solar_distance_au", (0.983, 1.0, 1.017)),
-                                           ("source_spectrum", ("sun",))))
+                                           ("source_spectrum", ("sun", "lamp_2856k"))))
 #: The quick run: the ends of the focal length and distance ranges (2 x 2 levels).
 QUICK = UnknownsPlan("quick", 16, 91, 121, (("focal_length_fraction", (-0.005, 0.005)),
                                             ("solar_distance_au", (0.983, 1.017)),

@@ -8,7 +8,6 @@ Fraunhofer propagation of an independently traced and phased pupil
 
 from __future__ import annotations
 
-import json
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from render.tracer import StripTracer
 from scenes.load import config_hash, replace
 from scenes.schema import Scene
 from scenes.units import ARCSEC
-from sunstrip.datasets import atomic_write_json
+from sunstrip.datasets import DatasetError, atomic_write_json, read_json
 from validation.wave_optics import fwhm, hcipy_lsf
 
 #: Field angles (deg) of the LSF check: the axis and the two ends of the field.
@@ -35,8 +34,8 @@ def cached_diffraction_summary(scene: Scene, cache: Path) -> dict:
     ``reproduce`` builds no tracer)."""
     path = cache / f"diffraction-{config_hash(scene)[:12]}.json"
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+        return read_json(path)
+    except DatasetError:         # none yet, or damaged: computed again
         pass
     out = diffraction_summary(scene)
     cache.mkdir(parents=True, exist_ok=True)

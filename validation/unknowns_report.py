@@ -172,7 +172,8 @@ def _where(u: dict) -> str:
                      f"of the points, where {part_text(name, lo)} at "
                      f"{_pct(lo['holds_fraction'])} ({unknown(name).effect}"
                      + (f"; its parts split the {u['n_points']} points as "
-                        f"{' and '.join(twin)} do, so the points cannot tell them apart"
+                        f"{' and '.join(twin)} {'does' if len(twin) == 1 else 'do'}, so "
+                        "the points cannot tell them apart"
                         if twin else "") + ")")
     return "It holds over only part of the space: " + "; ".join(parts) + "."
 

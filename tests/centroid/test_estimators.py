@@ -25,9 +25,11 @@ def reference(profile):
     return Reference(t, profile(74.5), 74.5)
 
 
-#: Documented tolerance (px) of each estimator's shift equivariance on this profile.
+#: Documented tolerance (px) of each estimator's shift equivariance on this profile. The
+#: Gaussian fit's own S-curve on it reaches 0.054 px (measured over 1501 centres from 40
+#: to 115 px), so a shift can err by twice that: 0.11 px (a drawn example once found it).
 TOLERANCE = {"centroid": 0.05, "truncation_aware": 0.05, "edge": 1.0, "edge_midpoint": 1.0,
-             "windowed": 0.01, "parabola": 0.05, "gaussian": 0.1, "template": 0.01,
+             "windowed": 0.01, "parabola": 0.05, "gaussian": 0.11, "template": 0.01,
              "phase": 0.02}
 
 

@@ -173,3 +173,20 @@ def test_a_diffracted_frame_does_not_depend_on_its_batch():
                             tracer.render(angles[2:], np.arange(2, 7))])
     alone = tracer.render(angles[4:5], np.arange(4, 5))
     assert np.array_equal(whole, parts) and np.array_equal(whole[4:5], alone)
+
+
+def test_a_ccd_window_is_unfolded():
+    """With a cover plate 0.5 mm above the CCD (rays cross inside it: the wave is taken
+    above it, the CCD moved by t (1 - 1/n)) the diffracted image keeps the geometric
+    one's power and body: its centroid above 10 % of the peak within 2e-3 px."""
+    from centroid.estimators import threshold_centroid
+
+    scene = replace(load_scene("feng1987_mono"), {"stray.ccd_window": True})
+    angles = np.deg2rad([-0.7, 0.0, 0.9])
+    wave = StripTracer(scene).render(angles, np.arange(3))
+    rays = StripTracer(replace(scene, {"render.diffraction": False})).render(angles,
+                                                                             np.arange(3))
+    assert np.allclose(wave.sum(1), rays.sum(1), rtol=3e-3)
+    a = threshold_centroid(wave, threshold_fraction=0.1).position_px
+    b = threshold_centroid(rays, threshold_fraction=0.1).position_px
+    assert np.abs(a - b).max() < 2e-3

@@ -13,6 +13,7 @@ from sunstrip.trade_job import POINTS, run_trade
 
 runner = CliRunner()
 TINY = """
+base = "feng1987_mono"
 [settings]
 sweep_count = 41
 sweep_spp = 4
@@ -25,7 +26,7 @@ ANALYTIC = TINY + """
 "ccd.pitch_um" = [20.0, 27.0]
 "estimator.threshold_fraction" = [0.1, 0.2]
 """
-RENDERED = 'combine = "zip"\n' + TINY + """
+RENDERED = TINY.replace("[settings]", 'combine = "zip"\n[settings]') + """
 [vary]
 "lens.focal_length_mm" = [90.0, 96.43]
 "estimator.name" = ["centroid", "windowed"]
