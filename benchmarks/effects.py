@@ -37,7 +37,7 @@ def per_frame_s(scene, repeats: int = 3) -> tuple[float, float]:
 
 
 def main() -> int:
-    base = load_scene()
+    base = load_scene("feng1987_mono")
     cases = [
         ("monochrome, one axis (baseline)", base),
         ("two axes (both channels)", replace(base, {"ccd.channels": "xy"})),

@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-codecs", action="store_true", help="skip the comparison of codecs")
     args = p.parse_args(argv)
     load_start = os.getloadavg()
-    scene = replace(load_scene(), {"render.spp": 16})
+    scene = replace(load_scene("feng1987_mono"), {"render.spp": 16})
     strips = StripTracer(scene).render(np.deg2rad(np.linspace(-1.2, 1.2, 97)), np.arange(97))
     codec_set = (20_000, 10) if args.quick else (200_000, 10)
     large = [(1_000_000, 10)] if args.large else []

@@ -11,7 +11,7 @@ deterministic integrator on a ladder of grids and for the stochastic tracer at s
 integrator on a 64 x 4 x 4096 grid.
 
 Part 2 (the table): the default grid against a converged stochastic render of each
-preset (``feng1987``, ``feng1987_band``, ``feng1987_2axis`` with cross angles), the mean
+preset (``feng1987_mono``, ``feng1987`` (the band), ``feng1987_2axis`` with cross angles), the mean
 of 4 seeds at 65536 spp: the worst pixel over the peak and the centroid difference, next
 to the reference's own noise (the standard error of the mean over its seeds).
 
@@ -53,7 +53,7 @@ def ladder(quick: bool) -> dict:
     from render.tracer import StripTracer
     from scenes.load import load_scene, replace
 
-    scene = load_scene()
+    scene = replace(load_scene("feng1987_mono"), {"render.diffraction": False})  # the rays
     theta = np.deg2rad(ERROR_ANGLES_DEG)
     ref = StripTracer(_grid(scene, *((32, 3, 1024) if quick else (64, 4, 4096)))).render(
         theta, np.arange(3)).astype(float)
@@ -115,8 +115,8 @@ def converged(quick: bool) -> list[tuple]:
     spp, seeds = (4096, 2) if quick else (65536, 4)
     theta = np.deg2rad(ERROR_ANGLES_DEG)
     out = []
-    for name in ("feng1987", "feng1987_band", "feng1987_2axis"):
-        scene = load_scene(name)
+    for name in ("feng1987_mono", "feng1987", "feng1987_2axis"):
+        scene = replace(load_scene(name), {"render.diffraction": False})   # the rays
         channels = ("x", "y") if scene.ccd.channels == "xy" else ("x",)
         cross = np.deg2rad(CROSS_DEG) if scene.ccd.channels == "xy" else 0.0
         band = scene.spectrum.samples if scene.spectrum.kind == "band" else 1

@@ -32,7 +32,8 @@ CHILD = PEAK_RSS + """
 from scenes.load import load_scene, replace
 from sunstrip.render_job import run_render
 n, out = int(sys.argv[1]), Path(sys.argv[2])
-scene = replace(load_scene(), {"sweep.count": n, "render.spp": 1, "render.batch_frames": 1000})
+scene = replace(load_scene("feng1987_mono"),
+                {"sweep.count": n, "render.spp": 1, "render.batch_frames": 1000})
 t0 = time.perf_counter()
 run_render(scene, out, force=True)
 print(json.dumps({"wall_s": time.perf_counter() - t0,

@@ -99,10 +99,11 @@ def peak_rss_gib() -> float:
 def _scene(sizes: Sizes, integrator: str):
     from scenes.load import load_scene, replace
 
-    updates = {"render.integrator": integrator}
+    # the geometric image (the rays), the one integrator against the other
+    updates = {"render.integrator": integrator, "render.diffraction": False}
     if sizes.sweep_count is not None:
         updates["sweep.count"] = sizes.sweep_count
-    return replace(load_scene(), updates)
+    return replace(load_scene("feng1987_mono"), updates)
 
 
 def reference(sizes: Sizes) -> np.ndarray:

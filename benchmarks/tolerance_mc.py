@@ -38,7 +38,7 @@ ARRAYS = ("max_error_arcsec", "three_sigma_arcsec", "max_error_untruncated_arcse
 def timed(cache: Path, size, instruments: int, workers: int) -> dict:
     _, cal, test, real = size
     t0 = time.perf_counter()
-    mc = run_tolerance_monte_carlo(load_scene(), cache, instruments=instruments,
+    mc = run_tolerance_monte_carlo(load_scene("feng1987_mono"), cache, instruments=instruments,
                                    cal_count=cal, test_count=test, realizations=real,
                                    workers=workers)
     wall = time.perf_counter() - t0
