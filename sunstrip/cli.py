@@ -24,6 +24,7 @@ from rich.progress import (
 from rich.table import Table
 
 from centroid.registry import NAMES
+from sunstrip.plain_progress import PlainProgress
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Physically based simulator of linear-CCD sun sensors.")
@@ -475,7 +476,8 @@ def reproduce(
 
     _check_workers(workers, scheduler)
     load_scene(preset)  # a bad preset fails here, before the progress bar
-    with _progress() as bar:
+    # a log (not a terminal) gets a line per step and one at least every 30 s
+    with _progress() if console.is_terminal else PlainProgress(console) as bar:
         task = bar.add_task("reproduce", total=None)
 
         def progress(message: str, done: int, total: int) -> None:

@@ -346,12 +346,37 @@ def _notes(sw: Sweeps, options: ModelOptions, cross) -> list[str]:
     return notes
 
 
+def model_outputs(out: Path, fmt: str) -> list[Path]:
+    """Every file ``error-model`` writes: the model or 42's block, and the block's notes."""
+    out = Path(out)
+    return [out] + ([out.with_suffix(".notes.txt")] if fmt == "42" else [])
+
+
+def refuse_own_inputs(src: Path, cal_paths: list[Path], outputs: list[Path]) -> None:
+    """Refuse, before any work, an output that is one of the inputs (the model converted,
+    a calibration); a dataset's own files are :meth:`Dataset.check_output`'s.
+
+    Raises
+    ------
+    DatasetError
+        Naming ``--out`` and the input it would replace.
+    """
+    src = Path(src).resolve()
+    inputs = [src] + [Path(p).resolve() for p in cal_paths]
+    for path in outputs:
+        target = Path(path).resolve()
+        if target in inputs:
+            what = "the model it converts" if target == src else "a calibration it reads"
+            raise DatasetError(f"--out: {path} would replace {what}; write it elsewhere")
+
+
 def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "json",
                     options: ModelOptions | None = None) -> tuple[dict, list[str]]:
     """Build the model of ``src`` and write it to ``out`` as JSON or as 42's FSS block
     (with ``out``'s ``.notes.txt`` beside it). Returns the model and the 42 notes."""
     if fmt not in FORMATS:
         raise DatasetError(f"--format: {fmt!r} is not json or 42")
+    refuse_own_inputs(src, cal_paths, model_outputs(out, fmt))
     options = options or ModelOptions()
     reproduce = src.is_dir() and (src / "summary.json").exists() \
         and not (src / "manifest.json").exists()
@@ -369,8 +394,6 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
         model = assemble(reproduce_sweeps(src, cal_paths, options.realizations), options)
     else:
         model = assemble(dataset_sweeps(src, cal_paths, out), options)
-    if Path(out).resolve() in [Path(p).resolve() for p in cal_paths]:
-        raise DatasetError(f"--out: {out} is a calibration it reads")
     notes = []
     if fmt == "json":
         atomic_write_json(out, model)

@@ -15,8 +15,10 @@ mode and no note of the holder; underneath it is the same ``flock``.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
+import stat
 import time
 from pathlib import Path
 
@@ -51,14 +53,26 @@ class DirLock:
         self.job = job
         self.exclusive = exclusive
         self._fd: int | None = None
-        try:
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:   # never through a link: a planted .lock -> elsewhere would be written there
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW,
+                               0o644)
         except PermissionError as err:
             if exclusive:
                 raise DatasetError(f"{self.directory}: not writable") from err
             return
         except FileNotFoundError as err:
             raise DatasetError(f"{self.directory}: missing") from err
+        except OSError as err:
+            if err.errno == errno.ELOOP:
+                raise DatasetError(f"{self.path}: a symbolic link, not a lock; remove it "
+                                   "(its target is left alone)") from err
+            if err.errno == errno.EISDIR:
+                raise DatasetError(f"{self.path}: not a regular file; remove it") from err
+            raise
+        if not stat.S_ISREG(os.fstat(self._fd).st_mode):
+            os.close(self._fd)
+            self._fd = None
+            raise DatasetError(f"{self.path}: not a regular file; remove it")
         try:
             self._acquire()
         except BaseException:
@@ -77,7 +91,7 @@ class DirLock:
 
     def _refusal(self) -> str:
         """Why the lock is refused: the writer's note, or readers."""
-        fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
+        fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
         try:
             try:  # a shared lock is refused only while a writer holds the exclusive one
                 fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)

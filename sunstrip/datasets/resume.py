@@ -1,10 +1,12 @@
 """The render's resume area: ``DIR/.partial-<hash12>/batch_00003.npy``, one finished batch
-each (written atomically), and the frames assembled from them without the sweep in memory
-twice."""
+each (written atomically) with its CRC-32 beside it (``batch_00003.npy.crc32``), and the
+frames assembled from them without the sweep in memory twice. A batch whose bytes do not
+match its CRC, or without one, is damaged: it is rendered again, never assembled."""
 
 from __future__ import annotations
 
 import io
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +36,18 @@ class ResumeArea:
     def _file(self, b: int) -> Path:
         return self.path / f"batch_{b:05d}.npy"
 
+    def _crc_file(self, b: int) -> Path:
+        return self.path / f"batch_{b:05d}.npy.crc32"
+
     def _open(self, b: int) -> np.ndarray | None:
-        """Batch ``b`` memory-mapped, or None when absent or not of the right shape."""
+        """Batch ``b``, or None when absent, damaged (its CRC-32) or not of the right shape."""
         sl = self.slices[b]
         try:
-            strips = np.load(self._file(b), mmap_mode="r", allow_pickle=False)
+            data = self._file(b).read_bytes()
+            crc = int(self._crc_file(b).read_text().strip(), 16)
+            if zlib.crc32(data) != crc:
+                return None
+            strips = np.load(io.BytesIO(data), allow_pickle=False)
         except (OSError, ValueError):
             return None
         ok = strips.dtype == np.float32 and strips.shape == (sl.stop - sl.start, *self.shape)
@@ -51,7 +60,9 @@ class ResumeArea:
     def save(self, b: int, strips: np.ndarray) -> None:
         buf = io.BytesIO()
         np.save(buf, np.ascontiguousarray(strips, np.float32))
-        atomic_write_bytes(self._file(b), buf.getvalue())
+        data = buf.getvalue()
+        atomic_write_bytes(self._file(b), data)      # a crash between the two: no CRC,
+        atomic_write_bytes(self._crc_file(b), f"{zlib.crc32(data):08x}\n".encode())  # redone
 
     def assemble(self, names: list[str]) -> dict[str, np.ndarray]:
         """Every frame, one (n_frames, n_pixels) float32 array per channel name (x first),

@@ -218,3 +218,25 @@ def test_a_two_axis_dataset_has_tables_against_both_angles(tmp_path):
         m = sm.measure(two_axis_direction(a.ravel(), b.ravel()), np.random.default_rng(0))
         agree = ok.all(axis=-1) | ~ok.any(axis=-1)
         assert np.array_equal(m.valid[:, col][agree.ravel()], ok[..., 0].ravel()[agree.ravel()])
+
+
+@pytest.mark.parametrize(("args", "victim"), [
+    # issue 22's data-loss cases: the output would be one of the command's own inputs
+    (["error-model", "{tmp}/m.json", "--format", "42", "--out", "{tmp}/m.json"], "m.json"),
+    (["error-model", "{tmp}/x.notes.txt", "--format", "42", "--out", "{tmp}/x.txt"],
+     "x.notes.txt"),
+    (["error-model", "{run}", "--cal", "{tmp}/c.notes.txt", "--format", "42",
+      "--out", "{tmp}/c.txt"], "c.notes.txt"),
+    (["error-model", "{run}", "--cal", "{tmp}/c.json", "--out", "{tmp}/c.json"], "c.json"),
+])
+def test_an_output_that_is_an_input_is_refused_and_the_input_kept(made, tmp_path, args,
+                                                                   victim):
+    shutil.copy(made / "model.json", tmp_path / "m.json")
+    shutil.copy(made / "model.json", tmp_path / "x.notes.txt")
+    for name in ("c.notes.txt", "c.json"):
+        shutil.copy(made / "cal.json", tmp_path / name)
+    before = (tmp_path / victim).read_bytes()
+    result = runner.invoke(app, [a.format(run=made / "run", tmp=tmp_path) for a in args])
+    assert result.exit_code == 2, result.output
+    assert "--out" in result.output and len(result.output.strip().splitlines()) == 1
+    assert (tmp_path / victim).read_bytes() == before

@@ -179,3 +179,34 @@ def test_an_interrupt_says_what_it_left(tmp_path, monkeypatch, command, target, 
     result = runner.invoke(app, args)
     assert result.exit_code == 130 and left in result.output
     assert "finished batches" not in result.output or command[0] == "render"
+
+
+def test_a_damaged_resume_batch_is_rendered_again(tmp_path, monkeypatch):
+    """Issue 22: a flipped byte in a finished batch after kill -9 once went into
+    frames.exr (and the manifest's CRC was taken over it); now its CRC-32 fails and the
+    batch is rendered again."""
+    cfg = _small_scene(tmp_path)
+    whole = tmp_path / "whole"
+    assert runner.invoke(app, ["render", str(cfg), "--out", str(whole)]).exit_code == 0
+    real = job.render_batches
+
+    def interrupted(*args, **kwargs):
+        for n, item in enumerate(real(*args, **kwargs)):
+            if n == 2:
+                raise KeyboardInterrupt
+            yield item
+
+    monkeypatch.setattr(job, "render_batches", interrupted)
+    cut = tmp_path / "cut"
+    assert runner.invoke(app, ["render", str(cfg), "--out", str(cut)]).exit_code == 130
+    first = sorted(cut.glob(".partial-*/batch_*.npy"))[0]
+    data = bytearray(first.read_bytes())
+    data[-5] ^= 0x40                                   # one bit of a strip's last value
+    first.write_bytes(bytes(data))
+    rendered = []
+    monkeypatch.setattr(job, "render_batches",
+                        lambda *a, **k: (rendered.append(b) or (b, s) for b, s in real(*a, **k)))
+    result = runner.invoke(app, ["render", str(cfg), "--out", str(cut)])
+    assert result.exit_code == 0, result.output
+    assert sorted(rendered) == [0, 2, 3]             # the damaged batch and the unfinished
+    assert (cut / "frames.exr").read_bytes() == (whole / "frames.exr").read_bytes()

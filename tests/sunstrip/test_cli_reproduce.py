@@ -163,3 +163,26 @@ def test_unknown_preset_is_one_line(tmp_path):
     result = runner.invoke(app, ["reproduce", "nonesuch", "--quick", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "nonesuch" in result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_a_log_gets_a_line_per_step_and_a_heartbeat():
+    """Issue 22: `make demo > log` showed nothing for 35 minutes; not on a terminal, the
+    progress is plain lines, one per step and one at least every heartbeat."""
+    import io
+    import time as _time
+
+    from rich.console import Console
+
+    from sunstrip.plain_progress import PlainProgress
+
+    buf = io.StringIO()
+    log = Console(file=buf, force_terminal=False, width=200)
+    with PlainProgress(log, heartbeat_s=0.05) as bar:
+        task = bar.add_task("reproduce", total=None)
+        bar.update(task, description="render: calibration", completed=1, total=4)
+        _time.sleep(0.2)                               # a long step: heartbeats
+        bar.update(task, description="render: test", completed=2, total=4)
+    lines = buf.getvalue().splitlines()
+    assert any("1/4 render: calibration" in line for line in lines)
+    assert any("2/4 render: test" in line for line in lines)
+    assert sum("render: calibration" in line for line in lines) >= 3   # + heartbeats

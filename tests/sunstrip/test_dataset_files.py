@@ -160,3 +160,22 @@ def test_a_damaged_journal_is_one_line(tmp_path):
     (tmp_path / JOURNAL_NAME).write_text('{"steps": [["replace", "../x", "y"]]}')
     with pytest.raises(DatasetError, match="not a commit journal"):
         replay(tmp_path)
+
+
+def test_a_symlinked_lock_is_refused_and_its_target_kept(tmp_path):
+    """Issue 22: `ln -s ../victim.txt d/.lock` once had the victim emptied by a writer."""
+    from sunstrip.datasets.lock import LOCK_NAME
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    run = tmp_path / "d"
+    run.mkdir()
+    (run / LOCK_NAME).symlink_to(victim)
+    for exclusive in (True, False):
+        with pytest.raises(DatasetError, match="symbolic link"):
+            DirLock(run, "expose", exclusive=exclusive)
+    assert victim.read_text() == "precious\n"
+    (run / LOCK_NAME).unlink()
+    (run / LOCK_NAME).mkdir()
+    with pytest.raises(DatasetError, match="not a regular file"):
+        DirLock(run, "expose", exclusive=True)
