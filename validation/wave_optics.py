@@ -134,24 +134,23 @@ def disc_profile(scene, n_psi: int, n_chord: int = 32):
 def huygens_strip(scene, geom, index: float, stage_rad: float, wavelength_mm: float,
                   pixels: np.ndarray, n_psi: int = 320, n_rays: int = 512,
                   step_mm: float = 0.75e-3) -> np.ndarray:
-    """The Sun's strip (pixel-averaged irradiance, W m^-2 nm^-1) on ``pixels``: the
-    incoherent sum over the disc's directions of each plane wave's Huygens-Fresnel image
-    (:func:`huygens_intensity`), each weighted by its radiance, solid angle and cosine."""
+    """The Sun's strip (pixel-averaged irradiance, W m^-2 nm^-1) on ``pixels`` (consecutive):
+    the incoherent sum over the disc's directions of each plane wave's Huygens-Fresnel
+    image (:func:`huygens_intensity`), each weighted by its radiance, solid angle and
+    cosine, averaged over the midpoints of equal parts (at most ``step_mm``) of each pixel."""
     pitch = scene.ccd.pitch_um * 1e-3
     n = scene.ccd.n_pixels
-    lo, hi = (pixels.min() - n / 2) * pitch, (pixels.max() + 1 - n / 2) * pitch
-    m = int(np.ceil((hi - lo) / step_mm))
-    x = lo + (np.arange(m) + 0.5) * (hi - lo) / m          # midpoints: each pixel's share
+    per = int(np.ceil(pitch / step_mm))
+    m = per * len(pixels)
+    lo = (pixels[0] - n / 2) * pitch
+    x = lo + (np.arange(m) + 0.5) * (pitch / per)
     psi, w, tr = disc_profile(scene, n_psi)
     total = np.zeros(m)
     for p, wk in zip(np.sin(psi), w, strict=True):
         theta = stage_rad - np.arctan(tr * p)
         total += wk * np.cos(theta) * huygens_intensity(geom, index, theta, wavelength_mm,
                                                         x, n_rays)
-    per = m // len(pixels)
-    return total.reshape(len(pixels), per).mean(1) if m % len(pixels) == 0 else \
-        np.array([total[(x >= (q - n / 2) * pitch) & (x < (q + 1 - n / 2) * pitch)].mean()
-                  for q in pixels])
+    return total.reshape(len(pixels), per).mean(1)
 
 
 def hcipy_lsf(geom, index: float, stage_rad: float, wavelength_mm: float,

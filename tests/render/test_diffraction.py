@@ -140,29 +140,6 @@ def test_stochastic_with_diffraction_is_refused():
     assert not geometric.render.diffracts
 
 
-def test_kernels_compile_once_per_sweep_with_diffraction():
-    """No per-batch value enters the diffraction's kernels (a lane-sized array made from
-    numpy once did, through its memory alignment)."""
-    import drjit as dr
-
-    scene = replace(load_scene("feng1987_mono"), {"render.batch_frames": 5, "sweep.count": 17,
-                                   "render.disc_steps": 64})
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()  # clear
-        tracer = StripTracer(scene)
-        angles = scene.sweep.angles_rad()
-        per_batch = []
-        for start in range(0, 17, 5):
-            tracer.render(angles[start:start + 5], np.arange(start, min(start + 5, 17)))
-            per_batch.append({k["hash"] for k in dr.kernel_history() if "hash" in k})
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
-    assert per_batch[0]
-    for later in per_batch[1:]:
-        assert later <= per_batch[0]
-
-
 def test_a_diffracted_frame_does_not_depend_on_its_batch():
     """Bit-identical frames whatever batch they are rendered in (resume, workers)."""
     scene = replace(load_scene("feng1987_mono"), {"render.disc_steps": 64})

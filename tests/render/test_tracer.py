@@ -116,10 +116,15 @@ def test_frame_does_not_depend_on_its_batch(preset, integrator):
     assert np.array_equal(together[4], alone[0])
 
 
-@pytest.mark.parametrize("integrator", ["deterministic", "stochastic"])
-def test_kernels_compile_once_per_sweep(preset, integrator):
+@pytest.mark.parametrize(("integrator", "diffraction"),
+                         [("deterministic", False), ("stochastic", False),
+                          # a lane-sized array made from numpy once put its memory
+                          # alignment into the diffraction's kernels, one new per batch
+                          ("deterministic", True)])
+def test_kernels_compile_once_per_sweep(preset, integrator, diffraction):
     scene = replace(preset, {"render.spp": 8, "render.batch_frames": 5, "sweep.count": 17,
-                             "render.disc_steps": 64, "render.integrator": integrator})
+                             "render.disc_steps": 64, "render.integrator": integrator,
+                             "render.diffraction": diffraction})
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()  # clear
