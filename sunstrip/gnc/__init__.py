@@ -11,11 +11,12 @@ from sunstrip.gnc.model import FORMAT, ErrorModel, load_model, parse_model
 from sunstrip.gnc.sensor import (
     NOT_MEASURED,
     OUTSIDE_TABLE,
+    PARTIAL_SUN,
     Measurement,
     OutputStage,
     SunSensorModel,
     dcm_from_euler,
 )
 
-__all__ = ["FORMAT", "NOT_MEASURED", "OUTSIDE_TABLE", "ErrorModel", "Measurement",
+__all__ = ["FORMAT", "NOT_MEASURED", "OUTSIDE_TABLE", "PARTIAL_SUN", "ErrorModel", "Measurement",
            "OutputStage", "SunSensorModel", "dcm_from_euler", "load_model", "parse_model"]

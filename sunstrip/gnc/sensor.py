@@ -18,9 +18,12 @@ from sunstrip.gnc.model import ErrorModel, load_model
 
 #: Flag bits of a measurement beyond the strip flags (1 no Sun, 2 truncated, 4 saturated,
 #: 8 non-finite): the true angles lie outside the model's tables (nothing is known there),
-#: and the axis is not measured (the y axis of a one-axis sensor).
+#: the axis is not measured (the y axis of a one-axis sensor), and the Sun's disc is
+#: partly occulted (a penumbra: an image the model was never made from; in the umbra the
+#: flag is 1, no Sun).
 OUTSIDE_TABLE = 16
 NOT_MEASURED = 32
+PARTIAL_SUN = 64
 AXES = ("x", "y")
 
 
@@ -188,7 +191,8 @@ class SunSensorModel:
         ok = np.isfinite(weight_sum)
         return np.where(ok, total / np.where(ok, weight_sum, 1.0), fallback)
 
-    def expected(self, sun_unit_vectors_body, distance_au=None) -> Expected:
+    def expected(self, sun_unit_vectors_body, distance_au=None,
+                 shadow_factor=None) -> Expected:
         """The model's bias and sigma for each Sun unit vector (body frame), no noise.
 
         Notes
@@ -197,7 +201,10 @@ class SunSensorModel:
         (bilinear in the two true angles, linear in distance; the nearest node's value
         where a corner with weight is not valid) and sigma the binned sigma of a's bin
         (linear in distance). The flags are the nearest node's; an angle is given where
-        that node is valid, the true angles lie inside the tables and s_z > 0.
+        that node is valid, the true angles lie inside the tables, s_z > 0 and the whole
+        disc is seen (``shadow_factor``, scalar or (N,), the visible fraction of the
+        Sun's flux as Basilisk's ``eclipse`` gives it, default 1: 0 gives no Sun (flag
+        1), a penumbra between 0 and 1 :data:`PARTIAL_SUN`).
         """
         true, s_z = self.true_angles(sun_unit_vectors_body)
         n = len(true)
@@ -205,6 +212,11 @@ class SunSensorModel:
             self.model.reference_distance_au if distance_au is None else distance_au,
             np.float64), (n,))
         ax, ay = true[:, 0], true[:, 1]
+        lit = np.broadcast_to(np.asarray(1.0 if shadow_factor is None else shadow_factor,
+                                         np.float64), (n,))
+        if not np.all(np.isfinite(lit) & (lit >= 0) & (lit <= 1)):
+            raise ValueError("shadow_factor: not a fraction in 0..1")
+        shadow = np.where(lit <= 0, np.uint8(NO_SUN), np.uint8(PARTIAL_SUN))
         near = (_nearest(self._au, d), np.zeros(n, np.int64) if self._cross is not None
                 else _nearest(self._ay, ay), _nearest(self._ax, ax))
         inside = self._inside(ax, ay) & (s_z > 0)
@@ -222,12 +234,13 @@ class SunSensorModel:
                           sig.shape[1] - 1)
             sigma[:, col] = (1 - td) * sig[k, idx] + td * sig[k1, idx]
             f = np.where(inside, node_flags[near], OUTSIDE_TABLE).astype(np.uint8)
-            flags[:, col] = np.where(s_z > 0, f, np.uint8(NO_SUN))
-            valid[:, col] = inside & np.isfinite(table[near])
+            f = np.where(s_z > 0, f, np.uint8(NO_SUN))
+            flags[:, col] = np.where(lit < 1, shadow, f)
+            valid[:, col] = inside & np.isfinite(table[near]) & (lit >= 1)
         return Expected(true, bias, sigma, flags, valid)
 
     def measure(self, sun_unit_vectors_body, rng: np.random.Generator,
-                distance_au=None) -> Measurement:
+                distance_au=None, shadow_factor=None) -> Measurement:
         """Measured angles and flags for each Sun unit vector (body frame), shape (N, 3).
 
         Parameters
@@ -236,13 +249,15 @@ class SunSensorModel:
         rng : the generator of the random errors; N x 2 standard normals are drawn per
             call whatever the validity, so the stream does not depend on the geometry
         distance_au : scalar or (N,) solar distance (default the model's reference)
+        shadow_factor : scalar or (N,) the visible fraction of the Sun (default 1; see
+            :meth:`expected`)
 
         Notes
         -----
         measured = Q(a + b + sigma z), z ~ N(0, 1), with a, b, sigma, the flags and the
         validity of :meth:`expected`, Q the rounding to the quantisation step (if any).
         """
-        e = self.expected(sun_unit_vectors_body, distance_au)
+        e = self.expected(sun_unit_vectors_body, distance_au, shadow_factor)
         z = rng.standard_normal((len(e.true_angle_rad), 2))
         value = e.true_angle_rad + e.bias_rad + e.sigma_rad * z
         for col, name in enumerate(AXES):

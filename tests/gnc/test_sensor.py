@@ -5,11 +5,13 @@ import pytest
 from scipy import stats
 
 from centroid.angles import two_axis_direction
+from centroid.estimators import NO_SUN
 from scenes.units import ARCSEC
 from sunstrip.datasets import DatasetError
 from sunstrip.gnc import (
     NOT_MEASURED,
     OUTSIDE_TABLE,
+    PARTIAL_SUN,
     OutputStage,
     SunSensorModel,
     dcm_from_euler,
@@ -146,3 +148,18 @@ def test_a_malformed_model_is_one_line(synthetic):
     del data["timing"]["latency_s"]
     with pytest.raises(DatasetError, match=r"timing\.latency_s: required key is missing"):
         parse_model(data, "m.json")
+
+
+def test_a_shadow_gives_no_sun_and_a_penumbra_its_own_flag(synthetic):
+    """Basilisk's eclipse shadow factor: 1 lit, 0 umbra (no Sun), between: a partly
+    occulted disc, which the model was never made from (invalid, PARTIAL_SUN)."""
+    sm = SunSensorModel(synthetic(True))
+    v = two_axis_direction(np.deg2rad([0.1, 0.1, 0.1]), np.zeros(3))
+    shadow = np.array([1.0, 0.0, 0.4])
+    m = sm.measure(v, np.random.default_rng(1), shadow_factor=shadow)
+    assert m.valid[0].all() and not m.valid[1:].any()
+    assert (m.flags[1] == NO_SUN).all() and (m.flags[2] == PARTIAL_SUN).all()
+    lit = sm.measure(v, np.random.default_rng(1))
+    np.testing.assert_array_equal(m.angle_rad[0], lit.angle_rad[0])   # same stream
+    with pytest.raises(ValueError, match="shadow_factor"):
+        sm.expected(v, shadow_factor=1.5)
