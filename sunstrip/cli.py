@@ -420,6 +420,9 @@ def error_model(
         "field)")] = None,
     realizations: Annotated[int | None, typer.Option(
         help="a reproduce output's realizations (default: its plan's)")] = None,
+    dtsim: Annotated[float, typer.Option(
+        help="--format 42: 42's simulation step (Inp_Sim.txt), s; the sample time is "
+        "written as whole steps")] = 0.1,
 ):
     """An error model of the sensor for attitude simulators (Basilisk, NASA 42)."""
     from sunstrip.error_model_job import ModelOptions, run_error_model
@@ -434,7 +437,8 @@ def error_model(
                                realizations=realizations)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
-    model, notes = run_error_model(source, list(cal or []), out, fmt=fmt, options=options)
+    model, notes = run_error_model(source, list(cal or []), out, fmt=fmt, options=options,
+                                   dtsim_s=dtsim)
     axes = ", ".join(
         f"{name}: field {a['field_deg'][0]:.3f}..{a['field_deg'][1]:.3f} deg, sigma "
         f"{a['noise_equivalent_angle_arcsec']:.3f}\"" for name, a in model["axes"].items())

@@ -33,7 +33,7 @@ from sunstrip.datasets import Dataset, DatasetError, atomic_write_bytes, atomic_
 from sunstrip.datasets import read_json as read_json_file
 from sunstrip.datasets.models import ccd_channels
 from sunstrip.gnc.build import make_axis
-from sunstrip.gnc.fortytwo import fss_block
+from sunstrip.gnc.fortytwo import DTSIM_S, fss_block
 from sunstrip.gnc.model import FORMAT, FRAME_NOTE, load_model, parse_model
 from sunstrip.gnc.sensor import check_rotation, dcm_from_euler
 from sunstrip.reduce_job import Strips, load_calibration, open_strips, reduce_strips
@@ -371,11 +371,15 @@ def refuse_own_inputs(src: Path, cal_paths: list[Path], outputs: list[Path]) -> 
 
 
 def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "json",
-                    options: ModelOptions | None = None) -> tuple[dict, list[str]]:
+                    options: ModelOptions | None = None,
+                    dtsim_s: float = DTSIM_S) -> tuple[dict, list[str]]:
     """Build the model of ``src`` and write it to ``out`` as JSON or as 42's FSS block
-    (with ``out``'s ``.notes.txt`` beside it). Returns the model and the 42 notes."""
+    (with ``out``'s ``.notes.txt`` beside it; ``dtsim_s`` 42's simulation step). Returns
+    the model and the 42 notes."""
     if fmt not in FORMATS:
         raise DatasetError(f"--format: {fmt!r} is not json or 42")
+    if not (np.isfinite(dtsim_s) and dtsim_s > 0):
+        raise DatasetError(f"--dtsim: {dtsim_s} is not a step in seconds > 0")
     refuse_own_inputs(src, cal_paths, model_outputs(out, fmt))
     options = options or ModelOptions()
     reproduce = src.is_dir() and (src / "summary.json").exists() \
@@ -398,7 +402,7 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
     if fmt == "json":
         atomic_write_json(out, model)
     else:
-        text, notes = fss_block(parse_model(model))
+        text, notes = fss_block(parse_model(model), dtsim_s=dtsim_s)
         atomic_write_bytes(out, text.encode("ascii"))
         atomic_write_bytes(out.with_suffix(".notes.txt"),
                            ("".join(f"- {n}\n" for n in notes)).encode())

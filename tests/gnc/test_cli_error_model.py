@@ -155,6 +155,8 @@ def test_the_model_validates_against_its_schema(made):
     (["error-model", "{run}", "--out", "{tmp}/m.json", "--cal", "{d}/cal.json",
       "--realizations", "3"], "--realizations"),
     (["error-model", "{d}/model.json", "--out", "{tmp}/m.json"], "--format 42"),
+    (["error-model", "{d}/model.json", "--out", "{tmp}/m.txt", "--format", "42",
+      "--dtsim", "0"], "--dtsim"),
 ])
 def test_bad_input_is_one_line(made, tmp_path, args, needle):
     (tmp_path / "bad.json").write_text('{"format": "sunstrip.error_model/1"}')
