@@ -423,8 +423,24 @@ def error_model(
     dtsim: Annotated[float, typer.Option(
         help="--format 42: 42's simulation step (Inp_Sim.txt), s; the sample time is "
         "written as whole steps")] = 0.1,
+    test: Annotated[Path | None, typer.Option(
+        help="a dataset source's held-out sweep: the same scene and sensor at angles "
+        "between the nodes, another noise seed (default: a split of the source)")] = None,
+    force: Annotated[bool, typer.Option(
+        help="write a model whose held-out score fails (it says so)")] = False,
+    sensors: Annotated[int | None, typer.Option(
+        help="a reproduce output: this many sensor realizations (the sensor Monte "
+        "Carlo's; default the preset's one sensor)")] = None,
+    temperatures_c: Annotated[str | None, typer.Option(
+        help="a reproduce output: the temperature nodes, e.g. -20,0,20,40,60 (the "
+        "default)")] = None,
+    distances: Annotated[int | None, typer.Option(
+        help="a reproduce output: solar distance nodes, perihelion to aphelion (9)")] = None,
+    nodes: Annotated[int | None, typer.Option(
+        help="a reproduce output: angles of each node sweep (601: 14.4\" apart)")] = None,
 ):
-    """An error model of the sensor for attitude simulators (Basilisk, NASA 42)."""
+    """An error model of the sensor for attitude simulators (Basilisk, NASA 42),
+    validated on strips held out of it."""
     from sunstrip.error_model_job import ModelOptions, run_error_model
 
     try:
@@ -434,22 +450,71 @@ def error_model(
                                frame_period_ms=frame_period_ms, latency_frames=latency_frames,
                                mounting_euler_deg=_mounting(mounting_deg),
                                mounting_seq=mounting_seq, cross_half_field_deg=cross_field_deg,
-                               realizations=realizations)
+                               realizations=realizations, sensors=sensors, force=force)
+        grid = _gnc_grid(temperatures_c, distances, nodes)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     model, notes = run_error_model(source, list(cal or []), out, fmt=fmt, options=options,
-                                   dtsim_s=dtsim)
+                                   dtsim_s=dtsim, test=test, grid=grid,
+                                   step=lambda line: console.print(line, highlight=False))
     axes = ", ".join(
         f"{name}: field {a['field_deg'][0]:.3f}..{a['field_deg'][1]:.3f} deg, sigma "
         f"{a['noise_equivalent_angle_arcsec']:.3f}\"" for name, a in model["axes"].items())
     written = f"{out} and {out.with_suffix('.notes.txt')}" if fmt == "42" else str(out)
+    g = model["grid"]
     console.print(f"wrote {written}: {model['provenance']['source']} "
-                  f"{model['provenance']['scene']}, {axes}, "
-                  f"{len(model['grid']['distance_au'])} solar distance(s)", highlight=False)
+                  f"{model['provenance']['scene']}, {axes}, {len(g['sensor_seeds'])} "
+                  f"sensor(s), {len(g['temperature_c'])} temperature(s), "
+                  f"{len(g['distance_au'])} solar distance(s)", highlight=False)
+    if model.get("validation"):
+        console.print(_held_out_line(model["validation"]), highlight=False)
     if notes:
         console.print("what 42 cannot represent:", highlight=False)
     for note in notes:
         console.print(f"- {note}", highlight=False, markup=False)
+
+
+def _gnc_grid(temperatures_c: str | None, distances: int | None, nodes: int | None):
+    """A reproduce source's grid from the options (None: all defaults)."""
+    if temperatures_c is None and distances is None and nodes is None:
+        return None
+    from sunstrip.error_model_reproduce import GridSpec
+
+    kw = {}
+    if temperatures_c is not None:
+        try:
+            kw["temperatures_c"] = tuple(float(v) for v in temperatures_c.split(","))
+        except ValueError as exc:
+            raise ValueError(f"--temperatures-c: {temperatures_c!r} is not a list of "
+                             "degrees C") from exc
+        if not all(-100 <= t <= 150 for t in kw["temperatures_c"]):
+            raise ValueError(f"--temperatures-c: {temperatures_c!r} is outside -100..150 C")
+    if distances is not None:
+        if not 1 <= distances <= 101:
+            raise ValueError(f"--distances: {distances} is not 1..101")
+        kw["distances"] = distances
+    if nodes is not None:
+        if not 5 <= nodes <= 100_000:
+            raise ValueError(f"--nodes: {nodes} is not 5..100000")
+        kw["nodes"] = nodes
+    return GridSpec(**kw)
+
+
+def _held_out_line(v: dict) -> str:
+    """The held-out score, one line."""
+    parts = []
+    for name, a in v["axes"].items():
+        if a["mean_z"] is None:
+            parts.append(f"{name}: no strips")
+            continue
+        corr = "n/a" if a["bias_correlation"] is None else f"{a['bias_correlation']:.2f}"
+        parts.append(f"{name}: mean z {a['mean_z']:+.2f}, std z {a['std_z']:.2f}, "
+                     f"{100 * a['beyond_3_sigma']:.1f} % beyond 3 sigma, bias correlation "
+                     f"{corr} ({a['strips']} strips)")
+    verdict = "passed" if v["passed"] else "FAILED (written with --force)"
+    return (f"held out ({v['source']}, nodes {3600 * v['node_spacing_deg']:.1f}\" = "
+            f"{v['node_spacing_pixels']:.2f} px, {v['chosen']}): {'; '.join(parts)}: "
+            f"{verdict}")
 
 
 def _check_workers(workers: int, scheduler: str | None) -> None:

@@ -2,7 +2,8 @@
 
 The input is what :func:`sunstrip.reduce_job.reduce_strips` gives for one channel, put
 on the model's grid: calibrated errors ``err`` (arcsec, NaN where the strip gave no
-angle) and strip flags, both shaped (distance, angle_y node, angle_x node, realization).
+angle) and strip flags, both shaped (sensor, temperature, distance, angle_y node,
+angle_x node, realization). The bias between nodes is :mod:`sunstrip.gnc.bias`'s.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.estimators import TRUNCATED
+from sunstrip.gnc.bias import TABLE, BiasVariant, fit_harmonics, knots_deg
 
 
 @dataclass(frozen=True)
@@ -21,9 +23,10 @@ class NodeTable:
 
     Attributes
     ----------
-    bias_arcsec : (D, ny, nx) NaN where the node is not valid
-    flags : (D, ny, nx) uint8, each bit set where more than half the realizations have it
-    valid : (D, ny, nx) more than half the realizations gave an angle
+    bias_arcsec : (S, T, D, ny, nx) NaN where the node is not valid
+    flags : (S, T, D, ny, nx) uint8, each bit set where more than half the realizations
+        have it
+    valid : (S, T, D, ny, nx) more than half the realizations gave an angle
     """
 
     bias_arcsec: np.ndarray
@@ -96,26 +99,51 @@ def sigma_edges(angle_deg: np.ndarray, classes: np.ndarray, width_deg: float) ->
 
 def binned_sigma(ss: np.ndarray, dof: np.ndarray, node_angle_deg: np.ndarray,
                  edges_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pooled sigma per distance and bin of the axis's angle: (D, m) sigma, (D, m) dof.
+    """Pooled sigma per temperature, distance and bin of the axis's angle, over the
+    sensors: (T, D, m) sigma and dof from (S, T, D, ny, nx) sums.
 
     ``node_angle_deg`` (ny, nx) is the axis's own angle at each node.
     """
     m = len(edges_deg) - 1
     idx = np.clip(np.searchsorted(edges_deg, node_angle_deg, side="right") - 1, 0, m - 1)
-    sigma = np.full((ss.shape[0], m), np.nan)
-    total = np.zeros((ss.shape[0], m), np.int64)
-    for b in range(m):
+    n_t, n_d = ss.shape[1:3]
+    sigma = np.full((n_t, n_d, m), np.nan)
+    total = np.zeros((n_t, n_d, m), np.int64)
+    for b, t, d in itertools.product(range(m), range(n_t), range(n_d)):
         sel = idx == b
-        for d in range(ss.shape[0]):
-            total[d, b] = int(dof[d][sel].sum())
-            sigma[d, b] = pooled_sigma(ss[d][sel], dof[d][sel])
+        total[t, d, b] = int(dof[:, t, d][:, sel].sum())
+        sigma[t, d, b] = pooled_sigma(ss[:, t, d][:, sel], dof[:, t, d][:, sel])
     return sigma, total
 
 
-def node_classes(table: NodeTable, d: int, row: tuple) -> np.ndarray:
-    """0 invalid, 1 whole image, 2 truncated, per node of ``table``'s row (d, *row)."""
-    valid, flags = table.valid[d][row], table.flags[d][row]
+def classes_of(valid: np.ndarray, flags: np.ndarray) -> np.ndarray:
+    """0 invalid, 1 whole image, 2 truncated, per node."""
     return np.where(valid, np.where((flags & TRUNCATED) != 0, 2, 1), 0)
+
+
+def node_classes(table: NodeTable, index: tuple) -> np.ndarray:
+    """0 invalid, 1 whole image, 2 truncated, per node of ``table``'s row ``index``."""
+    return classes_of(table.valid[index], table.flags[index])
+
+
+def harmonic_coefficients(table: NodeTable, own_deg: np.ndarray, axis: str,
+                          variant: BiasVariant, pixels_per_tan: float,
+                          knots: np.ndarray) -> np.ndarray | None:
+    """(S, T, D, lines, knots, 1 + 2 H) coefficients of every line along the axis's own
+    angle, or None where some line with whole images does not resolve the variant."""
+    bias = table.bias_arcsec if axis == "x" else np.swapaxes(table.bias_arcsec, -1, -2)
+    valid = table.valid if axis == "x" else np.swapaxes(table.valid, -1, -2)
+    flags = table.flags if axis == "x" else np.swapaxes(table.flags, -1, -2)
+    out = np.zeros((*bias.shape[:-1], len(knots), 1 + 2 * variant.harmonics))
+    for index in np.ndindex(*bias.shape[:-1]):
+        classes = classes_of(valid[index], flags[index])
+        if not (classes == 1).any():
+            continue
+        coef = fit_harmonics(own_deg, bias[index], classes, pixels_per_tan, variant, knots)
+        if coef is None:
+            return None
+        out[index] = coef
+    return out
 
 
 def intervals(angle_deg: np.ndarray, mask: np.ndarray) -> list[list[float]]:
@@ -136,42 +164,68 @@ def _json(a: np.ndarray):
 
 
 def make_axis(err_arcsec: np.ndarray, flags: np.ndarray, angle_x_deg: np.ndarray,
-              angle_y_deg: np.ndarray, *, axis: str, reference: int,
-              sigma_bin_deg: float, quantisation_arcsec: float) -> dict:
+              angle_y_deg: np.ndarray, *, axis: str, reference: tuple[int, int],
+              sigma_bin_deg: float, quantisation_arcsec: float,
+              variant: BiasVariant = TABLE, pixels_per_tan: float = 1.0) -> dict:
     """The JSON dict of one axis (:class:`sunstrip.gnc.model.Axis`).
 
     Parameters
     ----------
-    err_arcsec, flags : (D, ny, nx, K) calibrated errors (NaN: no angle) and strip flags
+    err_arcsec, flags : (S, T, D, ny, nx, K) calibrated errors (NaN: no angle) and
+        strip flags
     angle_x_deg, angle_y_deg : the grid's nodes
     axis : "x" (the axis measures angle_x) or "y"
-    reference : the index of the reference distance
+    reference : the indices of the reference temperature and distance
     sigma_bin_deg : target width of the sigma bins
+    variant : how the bias is carried between nodes (harmonics need ``pixels_per_tan``)
+
+    Raises
+    ------
+    ValueError
+        No node gave an angle, or the nodes do not resolve ``variant``'s harmonics.
 
     Notes
     -----
-    The row that gives the field, the truncated zones and the sigma bins' breaks is the
-    other angle's node nearest 0 at the reference distance; sigma is pooled over every
+    The row that gives the field, the truncated zones, the sigma bins' breaks and the
+    harmonics' knots is the other angle's node nearest 0 of the first sensor at the
+    reference temperature and distance; sigma is pooled over every sensor and every
     node (all rows) whose own angle falls in a bin.
     """
     table = node_table(err_arcsec, flags)
     ss, dof = scatter_sums(err_arcsec, table.valid)
+    t_ref, d_ref = reference
     if axis == "x":
-        own, row = angle_x_deg, (int(np.argmin(np.abs(angle_y_deg))), slice(None))
-        node_angle = np.broadcast_to(angle_x_deg[None, :], ss.shape[1:])
+        own, row = angle_x_deg, (0, t_ref, d_ref, int(np.argmin(np.abs(angle_y_deg))),
+                                 slice(None))
+        node_angle = np.broadcast_to(angle_x_deg[None, :], ss.shape[3:])
     else:
-        own, row = angle_y_deg, (slice(None), int(np.argmin(np.abs(angle_x_deg))))
-        node_angle = np.broadcast_to(angle_y_deg[:, None], ss.shape[1:])
-    classes = node_classes(table, reference, row)
+        own, row = angle_y_deg, (0, t_ref, d_ref, slice(None),
+                                 int(np.argmin(np.abs(angle_x_deg))))
+        node_angle = np.broadcast_to(angle_y_deg[:, None], ss.shape[3:])
+    classes = node_classes(table, row)
     edges = sigma_edges(own, classes, sigma_bin_deg)
     sigma, bin_dof = binned_sigma(ss, dof, node_angle, edges)
     good = classes > 0
     if not good.any():
         raise ValueError(f"axis {axis}: no node gave an angle in most realizations")
+    knots = knots_deg(float(own[good].min()), float(own[good].max()),
+                      variant.knot_spacing_deg)
+    coef = None
+    if variant.harmonics:
+        coef = harmonic_coefficients(table, own, axis, variant, pixels_per_tan, knots)
+        if coef is None:
+            raise ValueError(f"axis {axis}: the nodes do not resolve {variant.name}")
     return {"bias_arcsec": _json(table.bias_arcsec), "flags": _json(table.flags),
+            "bias_model": {"interpolation": variant.interpolation,
+                           "harmonics": variant.harmonics,
+                           "knot_spacing_deg": variant.knot_spacing_deg,
+                           "pixels_per_tan": float(pixels_per_tan),
+                           "knots_deg": knots.tolist(),
+                           "coefficients": None if coef is None else coef.tolist()},
             "sigma": {"edges_deg": edges.tolist(), "sigma_arcsec": _json(sigma),
                       "dof": bin_dof.tolist()},
             "field_deg": [float(own[good].min()), float(own[good].max())],
             "truncated_deg": intervals(own, classes == 2),
-            "noise_equivalent_angle_arcsec": pooled_sigma(ss[reference], dof[reference]),
+            "noise_equivalent_angle_arcsec": pooled_sigma(ss[:, t_ref, d_ref],
+                                                          dof[:, t_ref, d_ref]),
             "quantisation_arcsec": float(quantisation_arcsec)}

@@ -204,6 +204,13 @@ def limitations(model: ErrorModel, quant_deg: float) -> list[str]:
     if len(model.grid.distance_au) > 1:
         notes.append("42 has no dependence on the solar distance; the block uses the "
                      f"reference distance {model.reference_distance_au:g} AU")
+    if len(model.grid.temperature_c) > 1:
+        notes.append("42 has no dependence on the temperature; the block uses the "
+                     f"reference temperature {model.reference_temperature_c:g} C (the "
+                     "thermal error, in the model's bias, is dropped with it)")
+    if model.sensors > 1:
+        notes.append(f"42 flies one sensor; the model holds {model.sensors} (their bias "
+                     "differs, and is dropped; the NEA is pooled over them)")
     t = model.timing
     notes.append(f"42 samples without latency or filter; the tracker's output is "
                  f"{t.latency_frames} frame ({t.latency_s:g} s) late, filter gain "

@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from sunstrip.datasets.files import DatasetError, read_json
 
-FORMAT = "sunstrip.error_model/1"
+FORMAT = "sunstrip.error_model/2"
 SCHEMA_PATH = Path(__file__).with_name("model.schema.json")
 #: The sensor frame S of the model, in words (also written into every model).
 FRAME_NOTE = ("S: z the boresight; angle_x = atan2(s_x, s_z), angle_y = atan2(s_y, s_z) of "
@@ -47,35 +47,67 @@ class Mounting(_Record):
     euler_deg: Vec3 = Field(description="the same rotation as 42's angles (A2C)")
     euler_seq: int = Field(description="42's Euler sequence, e.g. 123")
 
+    @model_validator(mode="after")
+    def _proper(self) -> Mounting:
+        c = np.asarray(self.dcm_sensor_from_body)
+        if not np.allclose(c @ c.T, np.eye(3), atol=1e-9) or np.linalg.det(c) < 0:
+            raise ValueError("dcm_sensor_from_body: not a proper rotation (orthonormal, "
+                             "determinant +1)")
+        return self
+
 
 class Grid(_Record):
-    """The nodes of every table: true angles in S and the solar distance."""
+    """The nodes of every table: the sensors, the temperature, the solar distance, the
+    true angles in S."""
 
-    angle_x_deg: list[Finite] = Field(min_length=2, description="increasing")
+    sensor_seeds: list[Annotated[int, Field(ge=0)]] = Field(
+        min_length=1, description="the sensor realizations (their PRNU / dark-signal "
+        "seeds): a table's first index")
+    temperature_c: list[Finite] = Field(min_length=1, description="increasing")
+    distance_au: list[Finite] = Field(min_length=1, description="increasing")
     angle_y_deg: list[Finite] = Field(min_length=1, description="increasing; [0] for one "
                                       "axis (the cross angle was not varied)")
-    distance_au: list[Finite] = Field(min_length=1, description="increasing")
+    angle_x_deg: list[Finite] = Field(min_length=2, description="increasing")
 
 
 class Sigma(_Record):
     """The random sigma of an axis, constant over bins of its own measured angle."""
 
     edges_deg: list[Finite] = Field(min_length=2, description="bin edges, increasing")
-    sigma_arcsec: list[list[Finite | None]] = Field(description="[distance][bin]; null: "
-                                                    "no valid strips there")
-    dof: list[list[int]] = Field(description="[distance][bin] degrees of freedom of the "
-                                 "pooled scatter (sum over nodes of valid realizations - 1)")
+    sigma_arcsec: list[list[list[Finite | None]]] = Field(
+        description="[temperature][distance][bin], pooled over the sensors; null: no "
+        "valid strips there")
+    dof: list[list[list[int]]] = Field(description="[temperature][distance][bin] degrees "
+                                       "of freedom of the pooled scatter (sum over nodes "
+                                       "and sensors of valid realizations - 1)")
+
+
+class BiasModel(_Record):
+    """How the bias is carried between the nodes (:mod:`sunstrip.gnc.bias`)."""
+
+    interpolation: Literal["linear", "cubic"] = Field(
+        description="of the rest along the axis's own angle, over runs of one node class")
+    harmonics: int = Field(ge=0, le=8, description="pixel-phase harmonics (0: none)")
+    knot_spacing_deg: Finite | None = Field(description="of the hats modulating them "
+                                            "(null: one span over the field)")
+    pixels_per_tan: Finite = Field(gt=0, description="P in phi = P tan a: f / pitch")
+    knots_deg: list[Finite] = Field(min_length=2, description="the hats' knots, increasing")
+    coefficients: list[list[list[list[list[list[Finite]]]]]] | None = Field(
+        description="[sensor][temperature][distance][line][knot][term] (term: 1, cos, sin "
+        "of each harmonic); a line is a node of the other angle; null without harmonics")
 
 
 class Axis(_Record):
     """One measured angle."""
 
-    bias_arcsec: list[list[list[Finite | None]]] = Field(
-        description="[distance][angle_y node][angle_x node] mean calibrated error of the "
-        "valid realizations; null where the node is not valid")
-    flags: list[list[list[Annotated[int, Field(ge=0, lt=256)]]]] = Field(
-        description="[distance][angle_y node][angle_x node] strip-flag bits set in most "
-        "realizations (1 no Sun, 2 truncated, 4 saturated, 8 non-finite)")
+    bias_arcsec: list[list[list[list[list[Finite | None]]]]] = Field(
+        description="[sensor][temperature][distance][angle_y node][angle_x node] mean "
+        "calibrated error of the valid realizations; null where the node is not valid")
+    flags: list[list[list[list[list[Annotated[int, Field(ge=0, lt=256)]]]]]] = Field(
+        description="[sensor][temperature][distance][angle_y node][angle_x node] "
+        "strip-flag bits set in most realizations (1 no Sun, 2 truncated, 4 saturated, 8 "
+        "non-finite)")
+    bias_model: BiasModel
     sigma: Sigma
     field_deg: list[Finite] = Field(min_length=2, max_length=2, description="the range of "
                                     "this axis's angle with valid nodes (reference distance, "
@@ -83,7 +115,8 @@ class Axis(_Record):
     truncated_deg: list[list[Finite]] = Field(description="intervals of this axis's angle "
                                               "where the image is truncated (same row)")
     noise_equivalent_angle_arcsec: Finite = Field(ge=0, description="sigma pooled over the "
-                                                  "field at the reference distance")
+                                                  "field at the reference distance and "
+                                                  "temperature")
     quantisation_arcsec: Finite = Field(ge=0, description="LSB of the output angle; 0: "
                                         "not quantised")
 
@@ -128,10 +161,47 @@ class Provenance(_Record):
     created_utc: str
 
 
-class ErrorModel(_Record):
-    """An error model file (``"format": "sunstrip.error_model/1"``)."""
+class Score(_Record):
+    """The model against strips it was not made from: z = (error - bias) / sigma."""
 
-    format: Literal["sunstrip.error_model/1"]
+    strips: int = Field(ge=0, description="valid strips scored")
+    mean_z: Finite | None
+    std_z: Finite | None
+    beyond_1_sigma: Finite | None = Field(description="fraction of |z| > 1")
+    beyond_2_sigma: Finite | None
+    beyond_3_sigma: Finite | None
+    bias_correlation: Finite | None = Field(description="of the model's bias with the "
+                                            "strips' mean error per angle")
+    passed: bool
+
+
+class Validation(_Record):
+    """The held-out score, and how the bias variant was chosen."""
+
+    source: Literal["test", "split"] = Field(description="test: an independent sweep "
+                                             "(--test); split: the source's own nodes, "
+                                             "every other one held out")
+    path: str | None
+    node_spacing_deg: Finite = Field(description="the model's largest step between "
+                                     "adjacent valid nodes of its own angle")
+    node_spacing_pixels: Finite = Field(description="the same in pixels")
+    criteria: dict[str, Finite] = Field(description="|mean z|, std z range, fraction "
+                                        "beyond 3 sigma")
+    variants: list[dict[str, Any]] = Field(description="each variant's score on the "
+                                           "selection half of the held-out angles")
+    chosen: str
+    axes: dict[Literal["x", "y"], Score] = Field(description="the chosen variant on the "
+                                                 "scoring half (angles not used to choose)")
+    held_out: list[dict[str, Any]] = Field(description="the same per held-out sweep "
+                                           "(label, axes)")
+    passed: bool
+    forced: bool = Field(description="written although it failed (--force)")
+
+
+class ErrorModel(_Record):
+    """An error model file (``"format": "sunstrip.error_model/2"``)."""
+
+    format: Literal["sunstrip.error_model/2"]
     frame: str
     axes_measured: list[Literal["x", "y"]] = Field(min_length=1, max_length=2)
     mounting: Mounting
@@ -140,17 +210,21 @@ class ErrorModel(_Record):
         "hold (not in the data); null for two axes")
     grid: Grid
     reference_distance_au: Finite = Field(gt=0)
+    reference_temperature_c: Finite = Field(description="the temperature of the field, "
+                                            "the NEA and 42's block")
     axes: dict[Literal["x", "y"], Axis]
     timing: Timing
     conditions: dict[str, list[Finite]] = Field(description="per distance node: "
                                                 "peak_snr, semidiameter_arcsec")
     provenance: Provenance
+    validation: Validation | None = Field(description="null: not scored (--force "
+                                          "without held-out strips)")
     notes: list[str]
 
     @model_validator(mode="after")
     def _consistent(self) -> ErrorModel:
         g = self.grid
-        for name in ("angle_x_deg", "angle_y_deg", "distance_au"):
+        for name in ("angle_x_deg", "angle_y_deg", "distance_au", "temperature_c"):
             if np.any(np.diff(getattr(g, name)) <= 0):
                 raise ValueError(f"grid.{name}: not increasing")
         if sorted(self.axes) != sorted(self.axes_measured):
@@ -158,14 +232,16 @@ class ErrorModel(_Record):
                              f"{self.axes_measured}")
         if (self.cross_field_deg is None) != (len(self.axes_measured) == 2):
             raise ValueError("cross_field_deg: give it for one axis (only)")
-        shape = (len(g.distance_au), len(g.angle_y_deg), len(g.angle_x_deg))
+        shape = (len(g.sensor_seeds), len(g.temperature_c), len(g.distance_au),
+                 len(g.angle_y_deg), len(g.angle_x_deg))
         for name, axis in self.axes.items():
             for key in ("bias_arcsec", "flags"):
                 got = np.shape(np.asarray(getattr(axis, key), dtype=object))
                 if got != shape:
                     raise ValueError(f"axes.{name}.{key}: shape {got}, the grid's {shape}")
+            _check_bias_model(name, axis.bias_model, shape)
             s = axis.sigma
-            bins = (len(g.distance_au), len(s.edges_deg) - 1)
+            bins = (len(g.temperature_c), len(g.distance_au), len(s.edges_deg) - 1)
             for key in ("sigma_arcsec", "dof"):
                 got = np.shape(np.asarray(getattr(s, key), dtype=object))
                 if got != bins:
@@ -178,9 +254,30 @@ class ErrorModel(_Record):
                                  f"{len(g.distance_au)} distances")
         return self
 
+    @property
+    def sensors(self) -> int:
+        """The number of sensor realizations."""
+        return len(self.grid.sensor_seeds)
+
     def to_dict(self) -> dict[str, Any]:
         """The model as written (JSON types)."""
         return self.model_dump(mode="json")
+
+
+def _check_bias_model(name: str, b: BiasModel, shape: tuple[int, ...]) -> None:
+    """The harmonic coefficients' shape: (sensor, temperature, distance, line, knot, term)."""
+    where = f"axes.{name}.bias_model"
+    if np.any(np.diff(b.knots_deg) <= 0):
+        raise ValueError(f"{where}.knots_deg: not increasing")
+    if (b.coefficients is None) != (b.harmonics == 0):
+        raise ValueError(f"{where}.coefficients: give them with harmonics (only)")
+    if b.coefficients is None:
+        return
+    lines = shape[3] if name == "x" else shape[4]
+    want = (*shape[:3], lines, len(b.knots_deg), 1 + 2 * b.harmonics)
+    got = np.shape(np.asarray(b.coefficients, dtype=np.float64))
+    if got != want:
+        raise ValueError(f"{where}.coefficients: shape {got}, not {want}")
 
 
 def json_schema() -> dict[str, Any]:

@@ -15,6 +15,7 @@ import numpy as np
 from centroid.estimators import NO_SUN
 from scenes.units import ARCSEC
 from sunstrip.gnc.model import ErrorModel, load_model
+from sunstrip.gnc.table import AxisTable
 
 #: Flag bits of a measurement beyond the strip flags (1 no Sun, 2 truncated, 4 saturated,
 #: 8 non-finite): the true angles lie outside the model's tables (nothing is known there),
@@ -24,6 +25,11 @@ from sunstrip.gnc.model import ErrorModel, load_model
 OUTSIDE_TABLE = 16
 NOT_MEASURED = 32
 PARTIAL_SUN = 64
+#: How far from 1 the norm of a Sun unit vector may be.
+UNIT_TOLERANCE = 1e-6
+#: The physical ranges of the conditions a measurement is asked at.
+DISTANCE_RANGE_AU = (1e-3, 1e3)
+TEMPERATURE_RANGE_C = (-273.15, 1000.0)
 AXES = ("x", "y")
 
 
@@ -95,26 +101,16 @@ class Expected:
     valid: np.ndarray
 
 
-def _nearest(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
-    i = np.clip(np.searchsorted(nodes, x), 1, max(len(nodes) - 1, 1))
-    if len(nodes) == 1:
-        return np.zeros(x.shape, np.int64)
-    return np.where(np.abs(x - nodes[i - 1]) <= np.abs(nodes[i] - x), i - 1, i)
-
-
-def _bracket(nodes: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower index and weight of the upper node (clamped at the ends)."""
-    if len(nodes) == 1:
-        return np.zeros(x.shape, np.int64), np.zeros(x.shape)
-    i = np.clip(np.searchsorted(nodes, x) - 1, 0, len(nodes) - 2)
-    t = np.clip((x - nodes[i]) / (nodes[i + 1] - nodes[i]), 0.0, 1.0)
-    return i, t
-
-
 def _half_steps(nodes: np.ndarray) -> tuple[float, float]:
     if len(nodes) == 1:
         return 0.0, 0.0
     return (nodes[1] - nodes[0]) / 2, (nodes[-1] - nodes[-2]) / 2
+
+
+def _within(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Inside the nodes' range (always, for a single node: the model has one value)."""
+    return np.ones(np.shape(x), bool) if len(nodes) == 1 else \
+        (x >= nodes[0]) & (x <= nodes[-1])
 
 
 class SunSensorModel:
@@ -135,26 +131,46 @@ class SunSensorModel:
         g = m.grid
         self._ax = np.deg2rad(np.asarray(g.angle_x_deg))
         self._ay = np.deg2rad(np.asarray(g.angle_y_deg))
-        self._au = np.asarray(g.distance_au)
-        self._tables = {}
-        for name, axis in m.axes.items():
-            bias = np.asarray(axis.bias_arcsec, dtype=np.float64) * ARCSEC  # None -> NaN
-            sigma = np.asarray(axis.sigma.sigma_arcsec, dtype=np.float64) * ARCSEC
-            self._tables[name] = (bias, np.asarray(axis.flags, np.uint8),
-                                  np.deg2rad(np.asarray(axis.sigma.edges_deg)), sigma,
-                                  axis.quantisation_arcsec * ARCSEC)
+        self._au = np.asarray(g.distance_au, np.float64)
+        self._temp = np.asarray(g.temperature_c, np.float64)
+        self._tables = {name: AxisTable(name, axis, g) for name, axis in m.axes.items()}
         cross = m.cross_field_deg
         self._cross = None if cross is None else np.deg2rad(np.asarray(cross))
+
+    @property
+    def sensors(self) -> int:
+        """The number of sensor realizations in the model (``sensor=`` 0 .. sensors-1)."""
+        return self.model.sensors
+
+    def draw_sensor(self, rng: np.random.Generator) -> int:
+        """One of the model's sensors, uniformly: a GNC Monte Carlo's sensor for a run."""
+        return int(rng.integers(self.sensors))
 
     @property
     def axes_measured(self) -> tuple[str, ...]:
         return tuple(self.model.axes_measured)
 
     def true_angles(self, sun_unit_vectors_body) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 2) true angles in S and (N,) the boresight component s_z."""
-        s_b = np.atleast_2d(np.asarray(sun_unit_vectors_body, np.float64))
+        """(N, 2) true angles in S and (N,) the boresight component s_z.
+
+        Raises
+        ------
+        ValueError
+            Not (N, 3) finite unit vectors (|s| within 1e-6 of 1), naming the first row
+            that is not.
+        """
+        try:
+            s_b = np.atleast_2d(np.asarray(sun_unit_vectors_body, np.float64))
+        except (TypeError, ValueError) as exc:
+            raise ValueError("sun_unit_vectors_body: not an array of numbers") from exc
         if s_b.shape[-1] != 3 or s_b.ndim != 2:
             raise ValueError(f"sun_unit_vectors_body: shape {s_b.shape}, not (N, 3)")
+        norm = np.linalg.norm(s_b, axis=1)
+        bad = ~np.isfinite(norm) | (np.abs(norm - 1) > UNIT_TOLERANCE)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"sun_unit_vectors_body: row {i} has norm {norm[i]:.9g}, not a "
+                             "unit vector")
         s = s_b @ self.dcm_sensor_from_body.T
         return np.stack([np.arctan2(s[:, 0], s[:, 2]), np.arctan2(s[:, 1], s[:, 2])],
                         axis=1), s[:, 2]
@@ -167,80 +183,83 @@ class SunSensorModel:
         lo, hi = _half_steps(self._ay)
         return inside & (ay >= self._ay[0] - lo) & (ay <= self._ay[-1] + hi)
 
-    def _bias(self, bias: np.ndarray, d: np.ndarray, ax: np.ndarray, ay: np.ndarray,
-              nearest: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-        """Bilinear in the angles, linear in distance; the nearest node's value where a
-        corner with weight is not valid."""
-        i, tx = _bracket(self._ax, ax)
-        j, ty = _bracket(self._ay, ay) if self._cross is None else (
-            np.zeros(ax.shape, np.int64), np.zeros(ax.shape))
-        k, td = _bracket(self._au, d)
-        total = np.zeros(ax.shape)
-        weight_sum = np.zeros(ax.shape)
-        for dk, wd in ((0, 1 - td), (1, td)):
-            for dj, wy in ((0, 1 - ty), (1, ty)):
-                for di, wx in ((0, 1 - tx), (1, tx)):
-                    w = wd * wy * wx
-                    v = bias[np.minimum(k + dk, len(self._au) - 1),
-                             np.minimum(j + dj, len(self._ay) - 1),
-                             np.minimum(i + di, len(self._ax) - 1)]
-                    bad = (w > 0) & ~np.isfinite(v)
-                    total += np.where(bad | (w == 0), 0.0, w * np.nan_to_num(v))
-                    weight_sum += np.where(bad, np.inf, w)
-        fallback = bias[nearest]
-        ok = np.isfinite(weight_sum)
-        return np.where(ok, total / np.where(ok, weight_sum, 1.0), fallback)
-
-    def expected(self, sun_unit_vectors_body, distance_au=None,
-                 shadow_factor=None) -> Expected:
+    def expected(self, sun_unit_vectors_body, distance_au=None, shadow_factor=None, *,
+                 sensor=0, temperature_c=None) -> Expected:
         """The model's bias and sigma for each Sun unit vector (body frame), no noise.
+
+        Parameters
+        ----------
+        sun_unit_vectors_body : (N, 3) the Sun's direction in the body frame
+        distance_au : scalar or (N,) solar distance (default the model's reference)
+        shadow_factor : scalar or (N,) the visible fraction of the Sun's flux as
+            Basilisk's ``eclipse`` gives it (default 1): 0 gives no Sun (flag 1), a
+            penumbra between 0 and 1 :data:`PARTIAL_SUN`; neither gives an angle
+        sensor : scalar or (N,) the sensor realization, 0 .. :attr:`sensors` - 1
+        temperature_c : scalar or (N,) the sensor's temperature (default the model's
+            reference)
 
         Notes
         -----
-        For an axis with true angle a (S frame), b is the bias table interpolated
-        (bilinear in the two true angles, linear in distance; the nearest node's value
-        where a corner with weight is not valid) and sigma the binned sigma of a's bin
-        (linear in distance). The flags are the nearest node's; an angle is given where
-        that node is valid, the true angles lie inside the tables, s_z > 0 and the whole
-        disc is seen (``shadow_factor``, scalar or (N,), the visible fraction of the
-        Sun's flux as Basilisk's ``eclipse`` gives it, default 1: 0 gives no Sun (flag
-        1), a penumbra between 0 and 1 :data:`PARTIAL_SUN`).
+        For an axis with true angle a (S frame), b is the axis's bias
+        (:class:`~sunstrip.gnc.table.AxisTable`: its variant along a, linear in the other
+        angle, the temperature and the distance; the nearest node's value where a corner
+        with weight is not valid) and sigma its bin's (bilinear in temperature and
+        distance). The flags are the nearest node's; an angle is given where that node is
+        valid, the true angles lie inside the tables (and the temperature and distance
+        inside theirs, where there are several), s_z > 0 and the whole disc is seen.
         """
         true, s_z = self.true_angles(sun_unit_vectors_body)
         n = len(true)
-        d = np.broadcast_to(np.asarray(
-            self.model.reference_distance_au if distance_au is None else distance_au,
-            np.float64), (n,))
-        ax, ay = true[:, 0], true[:, 1]
-        lit = np.broadcast_to(np.asarray(1.0 if shadow_factor is None else shadow_factor,
-                                         np.float64), (n,))
-        if not np.all(np.isfinite(lit) & (lit >= 0) & (lit <= 1)):
-            raise ValueError("shadow_factor: not a fraction in 0..1")
+        m = self.model
+
+        def column(value, default, name, lo, hi):
+            try:
+                v = np.broadcast_to(np.asarray(default if value is None else value,
+                                               np.float64), (n,))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{name}: not a number or {n} numbers") from exc
+            if not np.all(np.isfinite(v) & (v >= lo) & (v <= hi)):
+                raise ValueError(f"{name}: not finite in {lo:g}..{hi:g}")
+            return v
+
+        d = column(distance_au, m.reference_distance_au, "distance_au", *DISTANCE_RANGE_AU)
+        temp = column(temperature_c, m.reference_temperature_c, "temperature_c",
+                      *TEMPERATURE_RANGE_C)
+        lit = column(shadow_factor, 1.0, "shadow_factor", 0.0, 1.0)
+        try:
+            k = np.broadcast_to(np.asarray(sensor), (n,))
+        except ValueError as exc:
+            raise ValueError(f"sensor: not an integer or {n} integers") from exc
+        if k.dtype.kind not in "iu" or np.any((k < 0) | (k >= self.sensors)):
+            raise ValueError(f"sensor: not an integer in 0..{self.sensors - 1}")
         shadow = np.where(lit <= 0, np.uint8(NO_SUN), np.uint8(PARTIAL_SUN))
-        near = (_nearest(self._au, d), np.zeros(n, np.int64) if self._cross is not None
-                else _nearest(self._ay, ay), _nearest(self._ax, ax))
-        inside = self._inside(ax, ay) & (s_z > 0)
+        ax, ay = true[:, 0], true[:, 1]
+        if self._cross is not None:
+            ay_table = np.zeros(n)
+        else:
+            ay_table = ay
+        inside = self._inside(ax, ay) & _within(self._au, d) & _within(self._temp, temp)
         bias, sigma = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
         flags = np.full((n, 2), NOT_MEASURED, np.uint8)
         valid = np.zeros((n, 2), bool)
-        k, td = _bracket(self._au, d)
-        k1 = np.minimum(k + 1, len(self._au) - 1)
         for col, name in enumerate(AXES):
             if name not in self._tables:
                 continue
-            table, node_flags, edges, sig, _ = self._tables[name]
-            bias[:, col] = self._bias(table, d, ax, ay, near)
-            idx = np.clip(np.searchsorted(edges, true[:, col], side="right") - 1, 0,
-                          sig.shape[1] - 1)
-            sigma[:, col] = (1 - td) * sig[k, idx] + td * sig[k1, idx]
-            f = np.where(inside, node_flags[near], OUTSIDE_TABLE).astype(np.uint8)
+            tab = self._tables[name]
+            own, other = (ax, ay_table) if name == "x" else (ay_table, ax)
+            bias[:, col] = tab.bias_arcsec_at(k, temp, d, own, other) * ARCSEC
+            sigma[:, col] = tab.sigma_rad_at(temp, d, own)
+            near = tab.nearest_index(k, temp, d, own, other)
+            f = np.where(inside, tab.flags[near], OUTSIDE_TABLE).astype(np.uint8)
             f = np.where(s_z > 0, f, np.uint8(NO_SUN))
             flags[:, col] = np.where(lit < 1, shadow, f)
-            valid[:, col] = inside & np.isfinite(table[near]) & (lit >= 1)
+            valid[:, col] = inside & np.isfinite(tab.bias_arcsec[near]) & (lit >= 1) \
+                & tab.supported(k, temp, d, own, other)
         return Expected(true, bias, sigma, flags, valid)
 
     def measure(self, sun_unit_vectors_body, rng: np.random.Generator,
-                distance_au=None, shadow_factor=None) -> Measurement:
+                distance_au=None, shadow_factor=None, *, sensor=0,
+                temperature_c=None) -> Measurement:
         """Measured angles and flags for each Sun unit vector (body frame), shape (N, 3).
 
         Parameters
@@ -248,20 +267,21 @@ class SunSensorModel:
         sun_unit_vectors_body : (N, 3) the Sun's direction in the body frame
         rng : the generator of the random errors; N x 2 standard normals are drawn per
             call whatever the validity, so the stream does not depend on the geometry
-        distance_au : scalar or (N,) solar distance (default the model's reference)
-        shadow_factor : scalar or (N,) the visible fraction of the Sun (default 1; see
-            :meth:`expected`)
+        distance_au, shadow_factor, sensor, temperature_c : as in :meth:`expected`
 
         Notes
         -----
         measured = Q(a + b + sigma z), z ~ N(0, 1), with a, b, sigma, the flags and the
         validity of :meth:`expected`, Q the rounding to the quantisation step (if any).
         """
-        e = self.expected(sun_unit_vectors_body, distance_au, shadow_factor)
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng: a numpy.random.Generator, not {type(rng).__name__}")
+        e = self.expected(sun_unit_vectors_body, distance_au, shadow_factor, sensor=sensor,
+                          temperature_c=temperature_c)
         z = rng.standard_normal((len(e.true_angle_rad), 2))
         value = e.true_angle_rad + e.bias_rad + e.sigma_rad * z
         for col, name in enumerate(AXES):
-            q = self._tables[name][4] if name in self._tables else 0.0
+            q = self._tables[name].quantisation_rad if name in self._tables else 0.0
             if q > 0:
                 value[:, col] = q * np.round(value[:, col] / q)
         valid = e.valid & np.isfinite(value)

@@ -26,15 +26,17 @@ def synthetic_model(two_axis=False, quantisation_arcsec=0.0, seed=7):
         flags = np.where(np.abs(a) > 0.8, 2, 0)[..., None].repeat(K, -1).astype(np.uint8)
         gone = np.abs(a) > 0.95
         err[gone], flags[gone] = np.nan, 1
-        axes[name] = make_axis(err[None], flags[None], ax, ay, axis=name, reference=0,
-                               sigma_bin_deg=0.2, quantisation_arcsec=quantisation_arcsec)
+        axes[name] = make_axis(err[None, None, None], flags[None, None, None], ax, ay,
+                               axis=name, reference=(0, 0), sigma_bin_deg=0.2,
+                               quantisation_arcsec=quantisation_arcsec)
     return parse_model({
         "format": FORMAT, "frame": FRAME_NOTE, "axes_measured": sorted(axes),
         "mounting": {"dcm_sensor_from_body": np.eye(3).tolist(), "euler_deg": [0.0] * 3,
                      "euler_seq": 123},
         "cross_field_deg": None if two_axis else [-0.9, 0.9],
-        "grid": {"angle_x_deg": ax.tolist(), "angle_y_deg": ay.tolist(), "distance_au": [1.0]},
-        "reference_distance_au": 1.0, "axes": axes,
+        "grid": {"sensor_seeds": [0], "temperature_c": [20.0], "distance_au": [1.0],
+                 "angle_y_deg": ay.tolist(), "angle_x_deg": ax.tolist()},
+        "reference_distance_au": 1.0, "reference_temperature_c": 20.0, "axes": axes,
         "timing": {"exposure_time_ms": 10.0, "frame_period_ms": 10.0, "update_rate_hz": 100.0,
                    "latency_frames": 1, "latency_s": 0.01, "filter_alpha": 1.0,
                    "filter_lag_frames": 0.0},
@@ -43,7 +45,7 @@ def synthetic_model(two_axis=False, quantisation_arcsec=0.0, seed=7):
                        "config_hash": "0" * 64, "detector_hash": "0" * 64,
                        "realizations": K, "noise_seed": seed, "calibrations": [],
                        "sunstrip_version": "test", "created_utc": "now"},
-        "notes": []})
+        "validation": None, "notes": []})
 
 
 

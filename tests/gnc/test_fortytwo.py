@@ -221,7 +221,7 @@ def test_42s_model_on_the_block_flags_the_field_like_the_model(synthetic):
     (fss,) = read_fss(fss_block(model)[0], 0.1)
     half = np.deg2rad(np.asarray(fss["fov"]) / 2)
     x = np.deg2rad(np.asarray(model.grid.angle_x_deg))
-    flags = np.asarray(model.axes["x"].flags)[0, 5]
+    flags = np.asarray(model.axes["x"].flags)[0, 0, 0, 5]
     inside_42 = np.abs(x) < half[0]
     whole = flags == 0
     assert inside_42[whole].all()            # 42 accepts every node the model calls whole

@@ -45,7 +45,9 @@ def test_measure_is_consistent_with_the_tables(synthetic, two_axis):
     sm = SunSensorModel(model)
     rng = np.random.default_rng(3)
     n = 40_000
-    ax, ay = rng.uniform(-0.9, 0.9, n), rng.uniform(-0.9, 0.9, n) if two_axis else np.zeros(n)
+    # inside the supported field: both axes between valid nodes (the y nodes are 0.2 deg
+    # apart, the last valid at 0.8 deg)
+    ax, ay = rng.uniform(-0.9, 0.9, n), rng.uniform(-0.8, 0.8, n) if two_axis else np.zeros(n)
     v = vectors(ax, ay)
     m = sm.measure(v, np.random.default_rng(4))
     e = sm.expected(v)
@@ -61,7 +63,7 @@ def test_measure_is_consistent_with_the_tables(synthetic, two_axis):
     nodes = np.array([10, 30, 50, 70, 90])
     axis = model.axes["x"]
     row = 5 if two_axis else 0
-    bias = np.asarray(axis.bias_arcsec, dtype=float)[0, row, nodes]
+    bias = np.asarray(axis.bias_arcsec, dtype=float)[0, 0, 0, row, nodes]
     grid = np.asarray(model.grid.angle_x_deg)[nodes]
     draws = np.stack([sm.measure(vectors(grid, np.zeros(len(grid))), rng).angle_rad[:, 0]
                       for _ in range(2000)])
@@ -74,7 +76,7 @@ def test_between_nodes_the_bias_is_interpolated(synthetic):
     model = synthetic(two_axis=True)
     sm = SunSensorModel(model)
     gx, gy = np.asarray(model.grid.angle_x_deg), np.asarray(model.grid.angle_y_deg)
-    table = np.asarray(model.axes["x"].bias_arcsec, dtype=float)[0]
+    table = np.asarray(model.axes["x"].bias_arcsec, dtype=float)[0, 0, 0]
     i, j = 40, 6
     mid = sm.expected(vectors([(gx[i] + gx[i + 1]) / 2], [(gy[j] + gy[j + 1]) / 2]))
     want = table[j:j + 2, i:i + 2].mean()
@@ -139,7 +141,7 @@ def test_the_output_stage_is_late_and_filters():
 
 def test_a_malformed_model_is_one_line(synthetic):
     data = synthetic().to_dict()
-    data["axes"]["x"]["bias_arcsec"] = [[[0.0]]]
+    data["axes"]["x"]["bias_arcsec"] = [[[[[0.0]]]]]
     with pytest.raises(DatasetError, match=r"axes\.x\.bias_arcsec: shape"):
         parse_model(data, "m.json")
     with pytest.raises(DatasetError, match="format"):
@@ -163,3 +165,28 @@ def test_a_shadow_gives_no_sun_and_a_penumbra_its_own_flag(synthetic):
     np.testing.assert_array_equal(m.angle_rad[0], lit.angle_rad[0])   # same stream
     with pytest.raises(ValueError, match="shadow_factor"):
         sm.expected(v, shadow_factor=1.5)
+
+
+@pytest.mark.parametrize(("call", "needle"), [
+    (lambda sm, v, g: sm.measure(v * 2, g), "row 0 has norm 2"),
+    (lambda sm, v, g: sm.measure(np.full((1, 3), np.nan), g), "norm nan"),
+    (lambda sm, v, g: sm.measure("abc", g), "sun_unit_vectors_body"),
+    (lambda sm, v, g: sm.measure(v, g, distance_au=np.nan), "distance_au"),
+    (lambda sm, v, g: sm.measure(v, g, distance_au=-1.0), "distance_au"),
+    (lambda sm, v, g: sm.measure(v, g, distance_au=1e300), "distance_au"),
+    (lambda sm, v, g: sm.measure(v, g, temperature_c="hot"), "temperature_c"),
+    (lambda sm, v, g: sm.measure(v, g, sensor=0.5), "sensor"),
+    (lambda sm, v, g: sm.measure(v, 42), "rng"),
+])
+def test_bad_input_to_measure_is_one_line_naming_it(synthetic, call, needle):
+    sm = SunSensorModel(synthetic())
+    v = vectors([0.1], [0.0])
+    with pytest.raises((ValueError, TypeError), match=needle):
+        call(sm, v, np.random.default_rng(0))
+
+
+def test_a_reflection_mounting_is_not_a_model(synthetic):
+    data = synthetic().to_dict()
+    data["mounting"]["dcm_sensor_from_body"] = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]]
+    with pytest.raises(DatasetError, match="proper rotation"):
+        parse_model(data, "m.json")
