@@ -86,10 +86,27 @@ class Calibration:
 
 def _design(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
     """B-spline design matrix (len(x), n_basis) on clamped knots (x clipped to them)."""
+    if degree == 1:  # the hat functions, without loading scipy.interpolate (~1 s)
+        return _hat_design(x, knots)
     from scipy.interpolate import BSpline
 
     full = np.concatenate([[knots[0]] * degree, knots, [knots[-1]] * degree])
     return BSpline.design_matrix(np.clip(x, knots[0], knots[-1]), full, degree).toarray()
+
+
+def _hat_design(x: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """Degree-1 design matrix: the hat functions on the knots, as scipy's
+    ``BSpline.design_matrix`` computes them (the same interval, the same arithmetic: a
+    point on an inner knot belongs to the segment it starts, the last knot to the last
+    segment)."""
+    x = np.clip(np.asarray(x, dtype=np.float64), knots[0], knots[-1])
+    i = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, len(knots) - 2)
+    w = 1.0 / (knots[i + 1] - knots[i])
+    rows = np.arange(len(x))
+    a = np.zeros((len(x), len(knots)))
+    a[rows, i] = w * (knots[i + 1] - x)
+    a[rows, i + 1] = w * (x - knots[i])
+    return a
 
 
 def stage_knot_indices(angle_rad: np.ndarray, segment_rad: float) -> np.ndarray:

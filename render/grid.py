@@ -31,6 +31,7 @@ import numpy as np
 from render.quadrature import DiscGrid, disc_grid
 from render.sun import disc_direction, disc_point
 from render.variant import mitsuba
+from scenes.load import SceneError
 from scenes.schema import Render
 
 #: Pixel-bin index of power that misses the array or of a path that never reaches it,
@@ -38,6 +39,11 @@ from scenes.schema import Render
 OFF_ARRAY = 2**32 - 1
 #: The footprint's bound on a disc step's image is this many times the geometric estimate.
 SPAN_MARGIN = 2.0
+#: The most footprint entries (bin index and power, 16 bytes with their device copies) one
+#: batch may make: 2**27, 2 GiB. A scene past it (pixels far finer than the Sun's image:
+#: ``ccd.pitch_um = 1e-6``) is refused before rendering instead of filling the memory or
+#: looping over millions of bins per disc step.
+MAX_FOOTPRINT_ENTRIES = 1 << 27
 #: Halvings of the search for a vignetted direction's clear aperture.
 BISECTIONS = 20
 #: The test rays at the stop's ends sit this fraction of its half-width inside them.
@@ -122,6 +128,16 @@ class GridImage:
         self.steps = len(gr.psi) - 1
         self.dpsi = float(gr.psi[1] - gr.psi[0])
         self.span = footprint_pixels(gr, s.geom.vertex_z_mm, s.disc.tan_radius, self.bin_mm)
+        entries = settings.batch_frames * self.lines * self.steps * self.span
+        if entries > MAX_FOOTPRINT_ENTRIES:
+            fits = MAX_FOOTPRINT_ENTRIES // (entries // settings.batch_frames)
+            raise SceneError(
+                f"ccd.pitch_um: pixels of {1e3 * s.pitch_mm:.3g} um are too fine for this "
+                f"lens: a disc step's image may span {self.span} bins of "
+                f"{1e3 * self.bin_mm:.3g} um, {entries:.3g} footprint entries per batch of "
+                f"{settings.batch_frames} frames (at most {MAX_FOOTPRINT_ENTRIES:.3g}); "
+                + ("raise ccd.pitch_um" if fits < 1 else
+                   f"raise ccd.pitch_um, or lower render.batch_frames to {fits}"))
         # per-sweep tables, gathered by index (no per-frame Python scalar in a kernel)
         self._a = mi.Float(gr.a.astype(np.float32))
         self._aw = mi.Float(gr.a_weight.astype(np.float32))

@@ -2,10 +2,16 @@
 
 Every failure becomes a :class:`SceneError` whose message is one line naming the file,
 the key and the reason.
+
+A scene file may start from another: ``base = "feng1987"`` (a preset, or a TOML file
+relative to this one) and then only the keys it changes. Tables merge key by key (a
+``[ccd]`` with ``pitch_um`` alone keeps the base's other CCD keys); a base may have a base
+of its own; a cycle is refused. Without its own ``name`` the scene is named after its file.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import tomllib
@@ -14,19 +20,12 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from scenes.presets import DEFAULT_PRESET, PRESET_DIR, presets
 from scenes.schema import Detector, Scene
-
-PRESET_DIR = Path(__file__).resolve().parent
-DEFAULT_PRESET = "feng1987"
 
 
 class SceneError(ValueError):
     """A scene that cannot be used; the message is one line: ``source: key: reason``."""
-
-
-def presets() -> list[str]:
-    """Names of the built-in presets (TOML files shipped in ``scenes/``)."""
-    return sorted(p.stem for p in PRESET_DIR.glob("*.toml"))
 
 
 def resolve_path(name_or_path: str | Path) -> Path:
@@ -46,8 +45,33 @@ def load_scene(name_or_path: str | Path = DEFAULT_PRESET) -> Scene:
         Missing or unreadable file, bad TOML, unknown key, wrong type or impossible value.
     """
     path = resolve_path(name_or_path)
+    return scene_from_dict(scene_table(path), source=str(path))
+
+
+def resolve_base(base: Any, relative_to: Path, key: str = "base") -> Path:
+    """The file a ``base = ...`` names: a path relative to the file ``relative_to`` (or
+    absolute), else a preset name; SceneError naming ``key`` if it is neither."""
+    if not isinstance(base, str) or not base.strip():
+        raise SceneError(f"{relative_to}: {key}: expected a preset name or a scene file "
+                         f"(got {base!r})")
+    near = Path(relative_to).parent / base
+    if near.is_file():
+        return near
+    preset = PRESET_DIR / f"{base}.toml"
+    if "/" not in base and not base.endswith(".toml") and preset.is_file():
+        return preset
+    raise SceneError(f"{relative_to}: {key}: {base!r} is neither a file beside it nor a "
+                     f"preset (presets: {', '.join(presets())})")
+
+
+def scene_table(path: str | Path) -> dict[str, Any]:
+    """A scene file's keys with its ``base`` chain merged in (not yet validated)."""
+    return _inherit(resolve_path(path), ())
+
+
+def _read_table(path: Path) -> dict[str, Any]:
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as err:
         raise SceneError(f"{path}: no such scene file or preset "
                          f"(presets: {', '.join(presets())})") from err
@@ -55,7 +79,34 @@ def load_scene(name_or_path: str | Path = DEFAULT_PRESET) -> Scene:
         raise SceneError(f"{path}: cannot read ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML ({exc})") from exc
-    return scene_from_dict(data, source=str(path))
+
+
+def _inherit(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    here = path.resolve()
+    if here in chain:
+        loop = " -> ".join(p.name for p in (*chain, here))
+        raise SceneError(f"{chain[0]}: base: a cycle of bases ({loop})")
+    data = _read_table(path)
+    if "base" not in data:
+        return data
+    base_path = resolve_base(data.pop("base"), path)
+    merged = merge(_inherit(base_path, (*chain, here)), data)
+    if "name" not in data:
+        merged["name"] = path.stem
+    if "description" not in data:
+        merged["description"] = f"{base_path.stem} with the keys changed in {path.name}"
+    return merged
+
+
+def merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``changes`` applied key by key: nested tables merge, values replace."""
+    out = dict(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> Scene:
@@ -63,7 +114,7 @@ def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> Scene:
     try:
         return Scene.model_validate(data)
     except ValidationError as exc:
-        raise SceneError(f"{source}: {_one_line(exc)}") from exc
+        raise SceneError(f"{source}: {_one_line(exc, Scene)}") from exc
 
 
 def scene_from_resolved(resolved: dict[str, Any], source: str = "<manifest>") -> Scene:
@@ -130,13 +181,17 @@ def _hash(data: dict) -> str:
     return hashlib.sha256(blob).hexdigest()
 
 
-def _one_line(exc: ValidationError) -> str:
-    errors = exc.errors(include_url=False)
+def _one_line(exc: ValidationError, model=None) -> str:
+    """The first problem in one line, unknown keys first (a misspelt required key is
+    reported as the unknown key it is, with the key it may have meant: a missing one
+    beside it, or one of ``model``'s, a pydantic model class, at that place)."""
+    errors = sorted(exc.errors(include_url=False),
+                    key=lambda e: e["type"] != "extra_forbidden")
     first = errors[0]
     loc = ".".join(str(p) for p in first["loc"])
     msg = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
-        text = f"{loc}: unknown key"
+        text = f"{loc}: unknown key{_meant(first['loc'], errors, model)}"
     elif first["type"] == "missing":
         text = f"{loc}: required key is missing"
     elif msg.split(":")[0].count(".") and " " not in msg.split(":")[0]:
@@ -146,4 +201,23 @@ def _one_line(exc: ValidationError) -> str:
         shown = "" if isinstance(got, dict) else f" (got {got!r})"
         text = f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}"
     more = len(errors) - 1
-    return text + (f" (and {more} more problem{'s' * (more > 1)})" if more else "")
+    unknown = [".".join(map(str, e["loc"])) for e in errors[1:] if e["type"] == "extra_forbidden"]
+    also = f"; unknown keys also: {', '.join(unknown[:3])}{', ...' * (len(unknown) > 3)}" \
+        if unknown else ""
+    return text + (f" (and {more} more problem{'s' * (more > 1)}{also})" if more else "")
+
+
+def _meant(loc: tuple, errors: list[dict], model=None) -> str:
+    """", did you mean ccd.pitch_um?" when a key beside ``loc`` is spelt like it: a
+    missing one first, else one of ``model``'s keys there."""
+    *parent, leaf = loc
+    missing = [str(e["loc"][-1]) for e in errors if e["type"] == "missing"
+               and list(e["loc"][:-1]) == parent]
+    close = difflib.get_close_matches(str(leaf), missing, n=1, cutoff=0.6)
+    if not close and model is not None:
+        for part in parent:
+            field = getattr(model, "model_fields", {}).get(part)
+            model = field.annotation if field is not None else None
+        close = difflib.get_close_matches(str(leaf), list(getattr(model, "model_fields", {})),
+                                          n=1, cutoff=0.75)
+    return f", did you mean {'.'.join(map(str, (*parent, close[0])))}?" if close else ""

@@ -1,13 +1,17 @@
 """The ``sunstrip`` command line: a thin shell over scenes/, render/ and validation/.
 
-Every expected failure (bad scene, bad dataset, bad option) prints one line on stderr
-and exits with status 2; Ctrl-C exits with 130 and keeps what was finished.
+Every expected failure (bad scene, bad dataset, bad option, a full disk) prints one line
+on stderr and exits with status 2; Ctrl-C (SIGINT) exits with 130 and SIGTERM with 143,
+each with one line saying what was kept (what was finished is).
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -24,10 +28,73 @@ from rich.progress import (
 from rich.table import Table
 
 from centroid.registry import NAMES
+from scenes.presets import presets as preset_names
 from sunstrip.plain_progress import PlainProgress
 
+try:  # typer >= 0.20 parses with its own copy of click
+    from typer._click import exceptions as click_errors
+except ImportError:  # pragma: no cover - an older typer, on click itself
+    from click import exceptions as click_errors
+
+
+def _clean(text: object) -> str:
+    """One line, printable: whitespace runs collapsed, control characters (an ANSI escape
+    read from a file, say) shown as escapes, never sent to the terminal."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1]
+                   for c in " ".join(str(text).split()))
+
+
+class _OneLineUsage(click_errors.ClickException):
+    """A bad option value or a missing argument: one line, status 2, no usage box."""
+
+    exit_code = 2
+
+    def show(self, file=None) -> None:
+        console.print(f"error: {_clean(self.message)}", soft_wrap=True)
+
+
+def _usage_line(exc: click_errors.UsageError) -> str:
+    """``--spp: 'abc': Input should be a valid integer (see sunstrip render --help)``."""
+    param = getattr(exc, "param", None)
+    if isinstance(exc, click_errors.BadParameter) and param is not None and \
+            not isinstance(exc, click_errors.MissingParameter):
+        name = "/".join(param.opts) if getattr(param, "param_type_name", "") == "option" \
+            else param.human_readable_name
+        cause = exc.__cause__
+        try:  # typer converts with pydantic, which keeps the value it refused
+            value = f" {cause.errors()[0]['input']!r}:"
+        except (AttributeError, IndexError, KeyError, TypeError):
+            value = ""
+        text = f"{name}:{value} {exc.message}"
+    else:
+        text = exc.format_message()
+    where = exc.ctx.command_path if exc.ctx is not None else "sunstrip"
+    return f"{text} (see {where} --help)"
+
+
+class _Commands(typer.core.TyperGroup):
+    """The app's commands: typer's usage errors (a bad option value, a missing argument,
+    an unknown command) are one line too."""
+
+    def make_context(self, *args, **kwargs):
+        try:
+            return super().make_context(*args, **kwargs)
+        except click_errors.NoArgsIsHelpError:
+            raise
+        except click_errors.UsageError as exc:
+            raise _OneLineUsage(_usage_line(exc)) from exc
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except click_errors.NoArgsIsHelpError:
+            raise
+        except click_errors.UsageError as exc:
+            raise _OneLineUsage(_usage_line(exc)) from exc
+
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
-                  help="Physically based simulator of linear-CCD sun sensors.")
+                  cls=_Commands, help="Physically based simulator of linear-CCD sun sensors.")
 # no markup and no emoji codes in anything printed: values are echoed as they are
 console = Console(stderr=True, markup=False, emoji=False,)
 out_console = Console(markup=False, emoji=False,)
@@ -40,6 +107,11 @@ INTERRUPTED = {
     "trade": "finished points are cached; the same command computes only the others",
     "reproduce": "finished renders are cached; the same command reuses them",
 }
+
+
+#: The presets by name, and a scene file (which may start from one of them).
+SCENE_HELP = (f"a preset ({', '.join(preset_names())}) or a scene TOML file (it may start "
+              "from one: base = \"feng1987\" and the keys it changes)")
 
 
 class UsageError(ValueError):
@@ -70,14 +142,40 @@ def _fail(message: str, code: int = 2, exc: BaseException | None = None):
         import traceback
 
         console.print("".join(traceback.format_exception(exc)).rstrip())
-    console.print(f"error: {' '.join(str(message).split())}", soft_wrap=True)
+    console.print(f"error: {_clean(message)}", soft_wrap=True)
     raise typer.Exit(code)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread: a command ends as on Ctrl-C (status 143)."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one does not cut the cleanup
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While a command runs (in the main thread), SIGTERM raises :class:`Terminated`."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _os_message(exc: OSError) -> str:
     """One line for an operating-system error: the file, the reason."""
+    from sunstrip.datasets.files import temp_target
+
     name = exc.filename or getattr(exc, "target", None)
     reason = exc.strerror or str(exc)
+    if isinstance(name, str | Path):  # the file the user knows, not its hidden temporary
+        name = temp_target(name)
     return f"{name}: {reason}" if name else f"{reason} (errno {exc.errno})"
 
 
@@ -91,14 +189,20 @@ def _guarded(fn):
         from sunstrip.datasets import DatasetError
 
         try:
-            return fn(*args, **kwargs)
+            with _sigterm_as_interrupt():
+                return fn(*args, **kwargs)
         except (SceneError, DatasetError, VariantError, UsageError) as exc:
             _fail(str(exc), exc=exc)
         except KeyboardInterrupt as exc:
             left = INTERRUPTED.get(fn.__name__, "nothing was committed")
+            if isinstance(exc, Terminated):
+                _fail(f"terminated (SIGTERM); {left}", 143, exc)
             _fail(f"interrupted; {left}", 130, exc)
         except OSError as exc:
             _fail(_os_message(exc), exc=exc)
+        except MemoryError as exc:
+            _fail(f"out of memory ({exc or 'MemoryError'}); nothing was committed: ask for "
+                  "less (fewer angles, pixels, realizations or bins)", exc=exc)
     return wrapper
 
 
@@ -127,15 +231,18 @@ def _progress(transient: bool = False) -> Progress:
 @app.command()
 @_guarded
 def render(
-    config: Annotated[str, typer.Argument(help="scene TOML file or preset name (feng1987)")],
+    config: Annotated[str, typer.Argument(help=SCENE_HELP)],
     out: Annotated[Path, typer.Option("--out", help="run directory to write")],
     spp: Annotated[int | None, typer.Option(
         help="Monte Carlo paths per frame / pixels: the stray light, and the image with "
-             "render.integrator = stochastic (the default image has no samples)")]
+             "render.integrator = stochastic (the default image has no samples); default: "
+             "the scene's render.spp (feng1987: 512)")]
     = None,
     angles_deg: Annotated[str | None, typer.Option(
-        "--angles-deg", help="stage sweep START:STOP:COUNT in degrees")] = None,
-    seed: Annotated[int | None, typer.Option(help="render seed")] = None,
+        "--angles-deg", help="stage sweep START:STOP:COUNT in degrees; default: the "
+        "scene's [sweep] (feng1987: -1.2:1.2:901)")] = None,
+    seed: Annotated[int | None, typer.Option(
+        help="render seed; default: the scene's render.seed (feng1987: 0)")] = None,
     variant: Annotated[str | None, typer.Option(
         help="Mitsuba variant: llvm_ad_mono (default) or cuda_ad_mono")] = None,
     force: Annotated[bool, typer.Option(help="render again, replacing the dataset (of "
@@ -174,7 +281,7 @@ def render(
         manifest = run_render(scene, out, force=force, on_start=start,
                               progress=lambda n, total: bar.advance(task, n))
     finally:
-        bar.stop()
+        bar.live.stop()  # transient: no blank line before an error
     console.print(f"wrote {out / 'frames.exr'} ({manifest['n_frames']} frames x "
                   f"{manifest['n_pixels']} pixels, {manifest['wall_time_s']:.1f} s)")
 
@@ -213,7 +320,7 @@ def expose(
                           detector_source=str(detector), workers=workers, on_start=start,
                           progress=lambda n: bar.advance(task, n))
     finally:
-        bar.stop()
+        bar.live.stop()  # transient: no blank line before an error
     size_mib = store_bytes(run_dir / EXPOSED) / 2**20
     console.print(f"wrote {run_dir / EXPOSED} ({info['n_frames']} frames x "
                   f"{realizations} realizations, {size_mib:.1f} MiB, "
@@ -257,12 +364,16 @@ def _spec(estimator: str, threshold_fraction: float | None, threshold: float | N
 
     if threshold is not None and threshold_fraction is not None:
         raise UsageError("--threshold and --threshold-fraction: give one of them")
+    if threshold is not None and not threshold >= 0:  # NaN too
+        raise UsageError(f"--threshold: {threshold:g} is not a threshold v_g in DN above "
+                         "bias (>= 0)")
     try:
         return EstimatorSpec(name=estimator, threshold=threshold,
                              threshold_fraction=DEFAULT_THRESHOLD_FRACTION
                              if threshold_fraction is None else threshold_fraction)
     except ValueError as exc:
-        raise UsageError(f"--{exc}") from exc
+        raise UsageError(f"--{exc}".replace("--threshold_fraction", "--threshold-fraction",
+                                            1)) from exc
 
 
 def _channel(channel: str) -> str:
@@ -312,18 +423,21 @@ def calibrate(
     test: Annotated[Path | None, typer.Option(
         help="an independent sweep (another run directory) to score the calibration on")]
     = None,
+    force: Annotated[bool, typer.Option(
+        help="score on a --test sweep of another design (or other strips) all the same")]
+    = False,
 ):
     """Fit the position-to-angle calibration of RUN_DIR's sweep; write it as JSON."""
-    from centroid.reduction import StageCalibration
-    from sunstrip.reduce_job import calibrate_to, score_calibration
+    from sunstrip.reduce_job import calibrate_to
 
     if kind not in ("piecewise_linear", "spline"):
         raise UsageError(f"--kind: {kind!r} is not piecewise_linear or spline")
     if not 0 < segment_arcmin < 1e4:
         raise UsageError(f"--segment-arcmin: {segment_arcmin} must be > 0 and finite")
     spec = _spec(estimator, threshold_fraction, threshold)
-    cal = calibrate_to(run_dir, out, spec, kind=kind, segment_arcmin=segment_arcmin,
-                       channel=_channel(channel), field=_field(field))
+    cal, stats = calibrate_to(run_dir, out, spec, test=test, force=force, kind=kind,
+                              segment_arcmin=segment_arcmin, channel=_channel(channel),
+                              field=_field(field))
     regimes = cal["meta"]["regimes"]
     parts = ", ".join(f"{name} {info['segments']} x {info['segment_arcmin']:g}' "
                       f"({info['angles']} angles, {info['rms_residual_arcsec']:.3f}\" rms)"
@@ -331,8 +445,7 @@ def calibrate(
     console.print(f"wrote {out}: {spec.name}, threshold "
                   f"{cal['reduction']['estimator']['threshold']:.4g} "
                   f"({cal['meta']['source']}); {kind} tables: {parts}")
-    if test is not None:
-        stats = score_calibration(test, StageCalibration.from_dict(cal), field, channel)
+    if stats is not None:
         console.print(f"out of sample, on {test}: {stats['valid']} of {stats['strips']} "
                       f"strips, error {stats['rms_error_arcsec']:.3f}\" rms, "
                       f"{stats['max_abs_error_arcsec']:.3f}\" max, random 3 sigma "
@@ -353,14 +466,14 @@ def reduce(
     threshold: ThresholdOption = None,
     channel: ChannelOption = "x",
     field: FieldOption = "whole",
+    force: Annotated[bool, typer.Option(
+        help="use a --cal of another design (or fitted to other strips) all the same")]
+    = False,
 ):
     """Reduce every strip of RUN_DIR to an angle: OUT.csv and OUT.parquet (truth, measured,
     error, flag)."""
     from sunstrip.reduce_job import load_calibration, run_reduce
 
-    if cal is not None and out.resolve() in (cal.resolve(), cal.resolve().with_suffix(
-            ".parquet")):
-        raise UsageError(f"--out: {out} would overwrite the calibration it reads ({cal})")
     _channel(channel)
     calibration = load_calibration(cal) if cal else None
     if calibration is not None:
@@ -371,7 +484,8 @@ def reduce(
             raise UsageError(f"--channel: {channel} but the calibration is of channel "
                              f"{calibration.meta.get('channel', 'x')}")
     spec = _spec(estimator or "centroid", threshold_fraction, threshold)
-    stats = run_reduce(run_dir, spec, calibration, out, channel, field=_field(field))
+    stats = run_reduce(run_dir, spec, calibration, out, channel, field=_field(field),
+                       cal_path=cal, force=force)
     random = stats["three_sigma_random_arcsec"]
     console.print(f"wrote {out} and .parquet: {stats['strips']} strips ({stats['source']}), "
                   f"{stats['estimator']}, {stats['valid']} valid ({stats['truncated']} "
@@ -380,6 +494,10 @@ def reduce(
                   f"({stats['max_abs_error_untruncated_arcsec']:.3f}\" on whole images), "
                   "random 3 sigma " + (f"{random:.3f}\"" if random == random
                                        else "n/a (one realization)"),)
+    if calibration is None:
+        from sunstrip.reduce_job import UNCALIBRATED
+
+        out_console.print(f"note: {UNCALIBRATED}", soft_wrap=True)
 
 
 def _mounting(text: str) -> tuple[float, float, float]:
@@ -531,7 +649,12 @@ def reproduce(
     preset: Annotated[str, typer.Argument(help="scene preset or TOML file")] = "feng1987",
     out: Annotated[Path, typer.Option("--out", help="report directory")] = Path(
         "out/reproduce"),
-    quick: Annotated[bool, typer.Option(help="fewer samples (the tests' run, <= 90 s)")]
+    quick: Annotated[bool, typer.Option(help="the tests' smaller run: 301-angle sweeps, "
+                                        "fewer samples and realizations, 8 sensors, 20 "
+                                        "instruments, 16 points of the paper's unknowns, "
+                                        "181-angle lab-to-flight sweeps and no band "
+                                        "transfer; its numbers are noisier than the full "
+                                        "run's")]
     = False,
     workers: Annotated[int, typer.Option(
         help="tolerance Monte Carlo: 1 runs it in this process; more: local Dask workers")]
@@ -555,18 +678,17 @@ def reproduce(
         summary = run_reproduce(preset, out, quick=quick, workers=workers,
                                 scheduler=scheduler, progress=progress)
         bar.update(task, description="reproduce: done")
-    paper = sum(row["vs_paper"] is True for row in summary["table"])
-    # a "fitted" row's input was chosen from the paper's figure: not a prediction
-    compared = sum(isinstance(row["vs_paper"], bool) for row in summary["table"])
-    fitted = sum(row["vs_paper"] == "fitted" for row in summary["table"])
+    from validation.narrative import tally_text
+
+    # within, better than or missing the paper's figures; "fitted": chosen from them
+    tally = tally_text(summary["table"])
     space = summary.get("unknowns")
     verdict = "" if not space else (
         f"over the paper's unknowns ({space['n_points']} points) its < 2\" holds in "
         f"{100 * space['rows']['max_error_arcsec']['holds_fraction']:.0f} %, median max "
         f"error {space['rows']['max_error_arcsec']['median']:.2f}\"; the preset point: ")
-    console.print(f"wrote {out / 'report.md'}, report.html, summary.json: {paper} of "
-                  f"{compared} predicted rows within the paper's figures ({fitted} more "
-                  f"fitted to them); {verdict}calibrated max error "
+    console.print(f"wrote {out / 'report.md'}, report.html, summary.json: {tally}; "
+                  f"{verdict}calibrated max error "
                   f"{summary['calibrated_max_error_arcsec']:.2f}\" over the field "
                   f"({summary['estimator']}), random 3 sigma "
                   f"{summary['calibrated_3sigma_arcsec']:.2f}\", subdivision (pixel / max "
@@ -600,7 +722,8 @@ def coupling(
 @app.command()
 @_guarded
 def trade(
-    study: Annotated[Path, typer.Argument(help="study TOML file (base scene, [vary], ...)")],
+    study: Annotated[Path, typer.Argument(help="study TOML file (base scene, [vary], ...: "
+                                          "the format is docs/trades.md)")],
     out: Annotated[Path, typer.Option("--out", help="study directory to write")],
     fidelity: Annotated[str, typer.Option(
         help="analytic (closed-form, ideal lens), render (Mitsuba) or both")] = "analytic",

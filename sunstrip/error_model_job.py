@@ -22,11 +22,17 @@ import numpy as np
 
 import sunstrip
 from centroid.tracker import TrackerConfig
-from sunstrip.datasets import DatasetError, atomic_write_bytes, atomic_write_json
+from sunstrip.datasets import (
+    DatasetError,
+    atomic_write_bytes,
+    guard_outputs,
+    output_locks,
+)
+from sunstrip.datasets.files import MAX_JSON_BYTES, json_text
 from sunstrip.error_model_reproduce import GridSpec, reproduce_sweeps
 from sunstrip.error_model_sources import Sweeps, dataset_sweeps
 from sunstrip.gnc.bias import VARIANTS, BiasVariant
-from sunstrip.gnc.build import make_axis
+from sunstrip.gnc.build import make_axis, sigma_edges
 from sunstrip.gnc.fortytwo import DTSIM_S, fss_block
 from sunstrip.gnc.holdout import CRITERIA, HeldOut, score, shortfall
 from sunstrip.gnc.model import FORMAT, FRAME_NOTE, load_model, parse_model
@@ -231,6 +237,7 @@ def validate(sw: Sweeps, options: ModelOptions) -> tuple[BiasVariant, dict]:
     else:
         train, held = _split(sw)
         source = "split"
+    check_nodes(sw, options)
     rows = _variant_scores(train, options, [h.select(0) for h in held])
     best = min(r[1] for r in rows)
     if not np.isfinite(best):
@@ -253,6 +260,51 @@ def validate(sw: Sweeps, options: ModelOptions) -> tuple[BiasVariant, dict]:
         "chosen": chosen.name, "axes": axes, "held_out": each, "passed": passed,
         "forced": bool(options.force and not passed)}
     return chosen, record
+
+
+def check_nodes(sw: Sweeps, options: ModelOptions) -> None:
+    """Refuse, with one line, sweeps too short to make a model (2 stage angles) and to
+    hold angles out of it (2 for each of choosing and scoring): a one-angle sweep; and
+    sigma bins so narrow that they would fill the memory (``--sigma-bin-deg 1e-9``)."""
+    train, held, source = (sw, sw.held, "test") if sw.held else (*_split(sw), "split")
+    path = sw.provenance.get("path", "the source")
+    for name in sw.err:
+        own = sw.angle_x_deg if name == "x" else sw.angle_y_deg
+        if len(own) >= 2:
+            try:  # counts the bins before it makes them
+                sigma_edges(own, np.zeros(len(own)), options.sigma_bin_deg)
+            except ValueError as exc:
+                raise DatasetError(f"{path}: {exc}") from exc
+    short = [(h.label, len(h.angle_x_deg)) for h in held if len(h.angle_x_deg) < 2]
+    if len(train.angle_x_deg) >= 2 and not short:
+        return
+    if source == "split":
+        raise DatasetError(f"{path}: {len(sw.angle_x_deg)} stage angle(s); an error model "
+                           "needs at least 4 (every other one is held out, to choose the "
+                           "bias model and to score it)")
+    if len(train.angle_x_deg) < 2:
+        raise DatasetError(f"{path}: {len(train.angle_x_deg)} stage angle(s); an error "
+                           "model needs at least 2")
+    label, n = short[0]
+    raise DatasetError(f"--test: {label}: {n} stage angle(s); the held-out sweep needs at "
+                       "least 2 (one half chooses the bias model, the other scores it)")
+
+
+#: A model's bytes per (sensor, temperature, distance, node) of its tables, about (the
+#: bias and its flag; measured: 25).
+MODEL_BYTES_PER_NODE = 28
+
+
+def _check_model_size(spec: GridSpec) -> None:
+    """Refuse, before any work, a reproduce grid whose model sunstrip could not read back
+    (:data:`~sunstrip.datasets.files.MAX_JSON_BYTES`)."""
+    sensors, temps = spec.sensors or 1, len(spec.temperatures_c)
+    size = MODEL_BYTES_PER_NODE * sensors * temps * spec.distances * spec.nodes
+    if size > MAX_JSON_BYTES:
+        raise DatasetError(f"--sensors {sensors}, --temperatures-c ({temps}), --distances "
+                           f"{spec.distances}, --nodes {spec.nodes}: a model of about "
+                           f"{size / 2**20:.0f} MiB, more than sunstrip reads back "
+                           f"({MAX_JSON_BYTES >> 20} MiB); give fewer")
 
 
 def refusal(record: dict) -> str:
@@ -280,22 +332,27 @@ def model_outputs(out: Path, fmt: str) -> list[Path]:
     return [out] + ([out.with_suffix(".notes.txt")] if fmt == "42" else [])
 
 
-def refuse_own_inputs(src: Path, cal_paths: list[Path], outputs: list[Path]) -> None:
+def refuse_own_inputs(src: Path, cal_paths: list[Path], outputs: list[Path],
+                      test: Path | None = None) -> None:
     """Refuse, before any work, an output that is one of the inputs (the model converted,
-    a calibration); a dataset's own files are :meth:`Dataset.check_output`'s.
+    a calibration, the held-out sweep) or lies in a dataset other than the source, or is
+    one of a dataset's own files (:func:`sunstrip.datasets.guard_outputs`).
 
     Raises
     ------
     DatasetError
-        Naming ``--out`` and the input it would replace.
+        Naming ``--out`` and what it would replace.
     """
-    src = Path(src).resolve()
-    inputs = [src] + [Path(p).resolve() for p in cal_paths]
-    for path in outputs:
-        target = Path(path).resolve()
-        if target in inputs:
-            what = "the model it converts" if target == src else "a calibration it reads"
-            raise DatasetError(f"--out: {path} would replace {what}; write it elsewhere")
+    src = Path(src)
+    cache = (src / "cache").resolve()
+    for path in outputs:   # a reproduce output's renders: said as such
+        if src.is_dir() and cache in Path(path).resolve().parents:
+            raise DatasetError(f"--out: {path} is inside the reproduce cache; write it "
+                               "elsewhere")
+    inputs = [(src, "the model it converts")] if src.is_file() else []
+    inputs += [(p, f"a calibration it reads ({p})") for p in cal_paths]
+    inputs += [(test, f"the held-out sweep it reads ({test})")] if test else []
+    guard_outputs(outputs, datasets=[src] if src.is_dir() else [], inputs=inputs)
 
 
 def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "json",
@@ -316,7 +373,7 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
         raise DatasetError(f"--format: {fmt!r} is not json or 42")
     if not (np.isfinite(dtsim_s) and dtsim_s > 0):
         raise DatasetError(f"--dtsim: {dtsim_s} is not a step in seconds > 0")
-    refuse_own_inputs(src, cal_paths + ([test] if test else []), model_outputs(out, fmt))
+    refuse_own_inputs(src, cal_paths, model_outputs(out, fmt), test)
     options = options or ModelOptions()
     reproduce = src.is_dir() and (src / "summary.json").exists() \
         and not (src / "manifest.json").exists()
@@ -333,29 +390,33 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
         model = load_model(src).to_dict()
     else:
         if reproduce:
-            cache = (src / "cache").resolve()
-            if cache in Path(out).resolve().parents:
-                raise DatasetError(f"--out: {out} is inside the reproduce cache; write it "
-                                   "elsewhere")
             spec = dataclasses.replace(grid or GridSpec(), sensors=options.sensors,
                                        realizations=options.realizations)
+            _check_model_size(spec)
             sw = reproduce_sweeps(src, cal_paths, spec, step)
         else:
             def check(ds):
                 for path in model_outputs(out, fmt):
                     ds.check_output(path, "--out")
             sw = dataset_sweeps(src, cal_paths, test, check)
+        check_nodes(sw, options)  # before the progress line: a refusal is one line
         step("error-model: fitting and scoring the bias variants")
         variant, record = validate(sw, options)
         if not record["passed"] and not options.force:
             raise DatasetError(refusal(record))
         model = assemble(sw, options, variant, record)
     notes = []
-    if fmt == "json":
-        atomic_write_json(out, model)
-    else:
-        text, notes = fss_block(parse_model(model), dtsim_s=dtsim_s)
-        atomic_write_bytes(out, text.encode("ascii"))
-        atomic_write_bytes(out.with_suffix(".notes.txt"),
-                           ("".join(f"- {n}\n" for n in notes)).encode())
+    with output_locks(model_outputs(out, fmt), "error-model"):  # into its source: held
+        if fmt == "json":
+            text = json_text(model) + "\n"
+            if len(text) > MAX_JSON_BYTES:  # what is written must read back
+                raise DatasetError(f"--out: the model is {len(text) / 2**20:.0f} MiB, more "
+                                   f"than sunstrip reads back ({MAX_JSON_BYTES >> 20} MiB); "
+                                   "give fewer sensors, temperatures, distances or nodes")
+            atomic_write_bytes(out, text.encode("ascii"))
+        else:
+            text, notes = fss_block(parse_model(model), dtsim_s=dtsim_s)
+            atomic_write_bytes(out, text.encode("ascii"))
+            atomic_write_bytes(out.with_suffix(".notes.txt"),
+                               ("".join(f"- {n}\n" for n in notes)).encode())
     return model, notes

@@ -48,7 +48,7 @@ from sunstrip.error_model_sources import (
     pixels_per_tan_of,
 )
 from sunstrip.gnc.holdout import HeldOut
-from sunstrip.reduce_job import reduce_strips
+from sunstrip.reduce_job import check_belongs, load_calibration, recorded_design, reduce_strips
 from sunstrip.reproduce_plan import FULL, QUICK, SOLAR_DATES, cached_run
 from validation import flight
 from validation.experiment import (
@@ -166,6 +166,9 @@ def reproduce_sweeps(src: Path, cal_paths: list[Path], spec: GridSpec,
     cal = _read(cache_run(cache, "flight-calibration"), "flight-calibration")
     test = _read(cache_run(cache, "flight-test"), "flight-test")
     base = test.scene
+    for path in cal_paths:  # before the renders: a calibration of another design
+        check_belongs(f"--cal: {path}", recorded_design(load_calibration(path)), scene=base,
+                      run=src, source="exposed", hint="")
     build_c = base.thermal.temperature_c
     temps = np.unique(np.asarray((*spec.temperatures_c, build_c), np.float64))
     dists = distance_nodes(spec.distances)

@@ -30,7 +30,15 @@ from scenes.load import resolved_dict
 from sunstrip.datasets import Dataset, DatasetError
 from sunstrip.datasets.models import ccd_channels
 from sunstrip.gnc.holdout import HeldOut
-from sunstrip.reduce_job import Strips, load_calibration, open_strips, reduce_strips
+from sunstrip.reduce_job import (
+    Strips,
+    applied_to,
+    check_belongs,
+    load_calibration,
+    open_strips,
+    recorded_design,
+    reduce_strips,
+)
 
 #: Noise seeds of a one-sensor reproduce model's exposures: its calibration sweep, and
 #: the root of its test sweeps' (each sweep its own, derived from it).
@@ -138,6 +146,8 @@ def _reduced(ds: Dataset, cals: dict, channels: list[str]):
     for ch in channels:
         strips = open_strips(ds, ch)
         cal = cals[ch][0]
+        check_belongs(f"--cal: {cals[ch][1]}", recorded_design(cal), **applied_to(strips),
+                      hint="")
         exp, _, flag = reduce_strips(strips, cal, cal.reduction.spec, cal.field)
         err[ch], ux, uy = on_grid(m.stage_angle_deg, m.cross_angle_deg,
                                   exp.calibrated_arcsec, len(channels) == 2)

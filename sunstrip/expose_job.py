@@ -21,6 +21,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import shutil
+import signal
+import sys
 import threading
 import time
 import tomllib
@@ -34,7 +36,7 @@ from detector.noise import FRAME_BLOCK, expose_block
 from scenes.load import SceneError, detector_hash, scene_from_dict, scene_inputs
 from scenes.schema import Scene
 from sunstrip import __version__
-from sunstrip.datasets import NON_FINITE, SCHEMA_VERSION, Dataset, DatasetError
+from sunstrip.datasets import EXPOSED, NON_FINITE, SCHEMA_VERSION, Dataset, DatasetError
 from sunstrip.datasets.exposure import (
     DN_CODEC,
     FLAG_BITS,
@@ -47,8 +49,9 @@ from sunstrip.datasets.exposure import (
     storage_versions,
     variable_names,
 )
-from sunstrip.datasets.files import remove_path
+from sunstrip.datasets.files import one_line, remove_path, write_failure
 from sunstrip.datasets.models import ccd_channels, dn_dtype, irradiance_channels, parse_exposure
+from sunstrip.resources import MEMORY_SHARE, memory_available
 
 
 def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
@@ -97,6 +100,9 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         chunk = chunk_frames_for(realizations, m.n_pixels, np.dtype(dtype).itemsize,
                                  FRAME_BLOCK, chunk_blocks)
         n_chunks = -(-m.n_frames // chunk)
+        n_workers = _check_memory(
+            chunk * realizations * m.n_pixels * len(channels) * (np.dtype(dtype).itemsize + 1),
+            max(1, min(workers or mp.cpu_count(), n_chunks)), realizations)
         checksum, rows = ds.frame_rows()
         tmp = ds.exposure_temp()
         init = (tmp, variable_names(channels), rows, irradiance_channels(scene), m.n_frames,
@@ -109,8 +115,7 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
             if on_start:
                 on_start(m.n_frames)
             try:
-                with _Chunks(max(1, min(workers or mp.cpu_count(), n_chunks)), init,
-                             ds.lock) as chunks:
+                with _Chunks(n_workers, init, ds.lock) as chunks:
                     chunks.run(range(n_chunks), progress)
             except DatasetError:
                 checksum.verify()  # a damaged frames.exr says so rather than how it broke
@@ -134,6 +139,13 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
             }, f"{tmp} (attributes)")
             finish_store(tmp, record, durable=durable)
             ds.commit_exposure(tmp)
+        except OSError as exc:  # a full disk, in this process or a worker's
+            raise write_failure(out / EXPOSED, exc) from exc
+        except MemoryError as exc:
+            raise DatasetError(f"realizations: out of memory exposing {realizations} "
+                               f"realizations with {n_workers} worker(s) ({one_line(exc)}); "
+                               "give fewer --workers or --realizations; nothing was "
+                               "committed") from exc
         finally:
             remove_path(tmp)
     return record.to_dict()
@@ -141,32 +153,66 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
 
 class _Chunks:
     """Where the chunks are exposed: this process, or forked worker processes (which
-    forget the directory's lock they inherit: it stays the parent's; and exit if the
-    parent is killed)."""
+    forget the directory's lock they inherit: it stays the parent's; leave SIGINT to the
+    parent, which ends them; print nothing once the parent is gone, and exit).
+
+    A worker that ends while the chunks are exposed (kill -9, SIGTERM, the kernel's
+    out-of-memory killer) is one line: the pool would otherwise wait for its chunk for
+    ever."""
 
     def __init__(self, n_workers: int, init: tuple, lock):
         self.n_workers = n_workers
         self.pool = None
         if n_workers == 1:
             _start_worker(*init)
+            _raise_init_error()
         else:
             ctx = mp.get_context("fork")
             barrier = ctx.Barrier(n_workers, timeout=600)
             self.pool = ctx.Pool(n_workers, _start_worker, (*init, lock, barrier))
+            # the pool's own processes: any that ends before the pool is closed was killed
+            self.procs = list(self.pool._pool)
 
     def run(self, tasks, progress) -> None:
         """Expose every task's chunk; return once every chunk is written."""
+        tasks = list(tasks)
         if self.pool is None:
-            done = map(_chunk_task, tasks)
-        else:
-            done = self.pool.imap_unordered(_chunk_task, tasks)
-        for n in done:
+            for n in map(_chunk_task, tasks):
+                if progress:
+                    progress(n)
+            _flush_task(None)
+            return
+        done = self.pool.imap_unordered(_chunk_task, tasks)
+        for _ in tasks:
+            n = self._wait(lambda: done.next(timeout=WATCH_S))
             if progress:
                 progress(n)
-        if self.pool is None:
-            _flush_task(None)
-        else:
-            self.pool.map(_flush_task, range(self.n_workers), chunksize=1)
+        flushed = self.pool.map_async(_flush_task, range(self.n_workers), chunksize=1)
+        self._wait(lambda: flushed.get(timeout=WATCH_S))
+
+    def _wait(self, get):
+        """``get()``'s result, checking before it and every :data:`WATCH_S` while waiting
+        that every worker lives (the others' chunks keep coming when one is killed)."""
+        while True:
+            self._check_workers()
+            try:
+                return get()
+            except mp.TimeoutError:
+                pass
+
+    def _check_workers(self) -> None:
+        for proc in self.procs:
+            code = proc.exitcode
+            if code is None:
+                continue
+            how = f"exited with status {code}"
+            if code < 0:
+                try:
+                    how = f"was killed by {signal.Signals(-code).name}"
+                except ValueError:
+                    how = f"was killed by signal {-code}"
+            raise DatasetError(f"expose: worker process {proc.pid} {how}; nothing was "
+                               "committed, the previous exposure, if any, is intact")
 
     def __enter__(self) -> _Chunks:
         return self
@@ -179,6 +225,28 @@ class _Chunks:
         else:
             self.pool.terminate()
             self.pool.join()
+
+
+#: How often (s) the parent checks that its workers live while it waits for them.
+WATCH_S = 0.25
+def _check_memory(chunk_bytes: int, n_workers: int, realizations: int) -> int:
+    """The workers that fit in memory (at most ``n_workers``), each holding two chunks
+    of ``chunk_bytes`` and the one being encoded; refuse, with one line, when not one
+    fits (before anything is made)."""
+    need = 3 * chunk_bytes + (64 << 20)
+    shared, per_process = memory_available()
+    rooms = [r for r in (shared, per_process) if r is not None]
+    if not rooms:
+        return n_workers
+    room = int(MEMORY_SHARE * min(rooms))
+    if need > room:
+        raise DatasetError(f"realizations: {realizations} realizations need "
+                           f"{need / 2**30:.3g} GiB of memory per worker process (a chunk "
+                           f"of {chunk_bytes / 2**30:.3g} GiB, three times); "
+                           f"{min(rooms) / 2**30:.3g} GiB is available")
+    if shared is not None:
+        n_workers = max(1, min(n_workers, int(MEMORY_SHARE * shared) // need))
+    return n_workers
 
 
 def _check_room(out: Path, size_bytes: int, realizations: int) -> None:
@@ -208,14 +276,55 @@ def _start_worker(store: Path, names: list[str], rows, sources: list[str], n_fra
                   durable: bool, lock=None, barrier=None) -> None:
     """Open the store and this process's reader of frames.exr's rows; allocate two
     chunks' buffers (one is written in the background while the other is computed)."""
-    if lock is not None:
+    if lock is not None:  # a forked worker
         lock.forget()
-        threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
-    _WORKER.update(writer=ChunkWriter(store, names, durable=durable), rows=rows(),
-                   sources=sources, n_frames=n_frames, names=names, convs=convs,
-                   noise_seed=noise_seed, k=k, chunk=chunk, barrier=barrier, turn=0,
-                   buffers=[{n: np.empty((chunk, k, n_pix), np.uint8 if n.startswith("flags")
-                                         else dtype) for n in names} for _ in range(2)])
+        parent = os.getppid()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the pool's terminate: end quietly
+        sys.stderr = _QuietOrphan(sys.stderr, parent)
+        threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    _WORKER.clear()
+    try:
+        _WORKER.update(writer=ChunkWriter(store, names, durable=durable), rows=rows(),
+                       sources=sources, n_frames=n_frames, names=names, convs=convs,
+                       noise_seed=noise_seed, k=k, chunk=chunk, barrier=barrier, turn=0,
+                       buffers=[{n: np.empty((chunk, k, n_pix), np.uint8
+                                             if n.startswith("flags") else dtype)
+                                 for n in names} for _ in range(2)])
+    except Exception as exc:  # raised by the first task, in the parent (the pool would
+        _WORKER.update(init_error=_picklable(exc), writer=None,  # start workers for ever)
+                       barrier=barrier)
+
+
+def _picklable(exc: Exception) -> Exception:
+    """``exc`` as the parent can receive it (numpy's MemoryError does not unpickle)."""
+    if isinstance(exc, MemoryError):
+        return MemoryError(one_line(exc))
+    if isinstance(exc, DatasetError | OSError):
+        return exc
+    return DatasetError(f"expose: a worker could not start ({type(exc).__name__}: "
+                        f"{one_line(exc)})")
+
+
+def _raise_init_error() -> None:
+    if "init_error" in _WORKER:
+        raise _WORKER["init_error"]
+
+
+class _QuietOrphan:
+    """A worker's stderr that prints nothing once its parent is gone (kill -9 of the
+    parent: no BrokenPipeError tracebacks from the pool's machinery)."""
+
+    def __init__(self, stream, parent: int):
+        self._stream, self._parent = stream, parent
+
+    def write(self, text: str) -> int:
+        if os.getppid() != self._parent:
+            return len(text)
+        return self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -239,6 +348,7 @@ def _flush_task(_) -> None:
 def _chunk_task(i: int) -> int:
     """Expose chunk ``i`` (its frame blocks, every channel) and hand it to the writer;
     return its frame count."""
+    _raise_init_error()
     w = _WORKER
     lo = i * w["chunk"]
     hi = min(lo + w["chunk"], w["n_frames"])

@@ -13,9 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from detector.model import conversion
-from detector.ptc import flat_field_pairs, photon_transfer
 from scenes.load import replace
-from sunstrip.datasets import Dataset, DatasetError, atomic_write_json, frame_pieces
+from sunstrip.datasets import (
+    Dataset,
+    DatasetError,
+    atomic_write_json,
+    frame_pieces,
+    guard_outputs,
+)
 from sunstrip.datasets.models import IRRADIANCE_UNITS
 from validation.plots import (
     coupling_figure,
@@ -25,7 +30,6 @@ from validation.plots import (
     strips_figure,
 )
 from validation.profile import centroid_px
-from validation.two_axis import coupling_study
 
 _ANGLE_NAMES = {"x": "stage angle", "y": "cross angle"}
 
@@ -33,10 +37,18 @@ CENTRAL_DEG = 0.9
 """Half-width (deg) of the central field of the coupling check: the image stays whole."""
 
 
+#: Every file inspect and coupling write into their figures' directory.
+FIGURES = ("strips.png", "strips_y.png", "exposed.png", "exposed_y.png", "ptc.png",
+           "coupling.json", "coupling.png")
+
+
 def _figures_dir(run_dir: Path, out: Path | None) -> Path:
-    """Where the figures go: ``out`` (made if needed) or the run directory itself."""
+    """Where the figures go: ``out`` (made if needed; not into a dataset's own files, nor
+    into another dataset: :func:`sunstrip.datasets.guard_outputs`) or the run directory
+    itself."""
     if out is None:
         return Path(run_dir)
+    guard_outputs([Path(out) / name for name in FIGURES], datasets=[run_dir])
     Path(out).mkdir(parents=True, exist_ok=True)
     return Path(out)
 
@@ -156,6 +168,8 @@ def photon_transfer_check(run_dir: Path, out: Path | None = None) -> PtcCheck:
     """Photon transfer curve of the dataset's detector (its exposure's, once exposed):
     gain and read noise recovered against configured; draws ``ptc.png`` into ``out``
     (default: the run directory)."""
+    from detector.ptc import flat_field_pairs, photon_transfer  # --ptc alone needs them
+
     with Dataset.open(run_dir, job="inspect") as ds:
         scene = ds.manifest.resolved_scene
         exposure = ds.exposure()
@@ -191,6 +205,8 @@ def coupling_check(run_dir: Path, out: Path | None = None
     """Worst cross-axis figures (arcsec) of a two-axis render over the grid and within
     :data:`CENTRAL_DEG`; writes ``coupling.json`` and ``coupling.png`` into ``out``
     (default: the run directory)."""
+    from validation.two_axis import coupling_study  # the coupling command alone needs it
+
     with Dataset.open(run_dir, job="coupling") as ds:
         manifest = ds.manifest.to_dict()
         scene = manifest["scene"]

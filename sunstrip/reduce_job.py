@@ -14,7 +14,8 @@ solar disc). A strip holding a non-finite irradiance value gets the flag
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,8 +35,11 @@ from sunstrip.datasets import (
     DatasetError,
     atomic_write_json,
     frame_pieces,
+    guard_outputs,
     read_json,
 )
+from sunstrip.datasets.calibration import design_difference, design_of, parse_calibration
+from sunstrip.datasets.files import one_line
 from validation.experiment import (
     Experiment,
     build_reduction,
@@ -45,6 +49,12 @@ from validation.experiment import (
 
 COLUMNS = ("frame", "realization", "stage_angle_deg", "truth_arcsec", "measured_arcsec",
            "error_arcsec", "position_px", "flag")
+#: What a calibration's strips were, by its ``meta.source``.
+SOURCES = {"exposed": "exposed DN", "irradiance": "noise-free irradiance"}
+FORCE_HINT = "; pass --force to use it anyway"
+#: What ``reduce`` without ``--cal`` says of its angles (on stdout, in the Parquet metadata).
+UNCALIBRATED = ("the angles are uncalibrated: the lens model's (x = f tan angle), with its "
+                "errors; calibrate a sweep and reduce with --cal for calibrated ones")
 
 
 def channel_suffix(channel: str, scene: Scene) -> str:
@@ -176,31 +186,116 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
             segment_rad=segment_arcmin * ARCMIN, kind=kind, field=field,
             meta={"source": strips.source, "run": str(out), "channel": channel,
                   "config_hash": strips.manifest_hash,
-                  "semidiameter_arcsec": strips.scene.source_semidiameter_arcsec})
+                  "semidiameter_arcsec": strips.scene.source_semidiameter_arcsec,
+                  "pitch_um": strips.scene.ccd.pitch_um,
+                  "focal_length_mm": strips.scene.lens.focal_length_mm})
     except ValueError as exc:
         raise DatasetError(f"calibrate {out}: {exc}") from exc
     return cal.to_dict()
 
 
-def calibrate_to(out: Path, cal_path: Path, spec: EstimatorSpec, **options) -> dict:
-    """:func:`run_calibrate`, written to ``cal_path`` while the run directory is held
-    (no render replaces its frames between the fit and the file); returns the table."""
-    with Dataset.open(out, job="calibrate") as ds:
-        ds.check_output(cal_path, "--out")
+def calibrate_to(out: Path, cal_path: Path, spec: EstimatorSpec, *, test: Path | None = None,
+                 force: bool = False, **options) -> tuple[dict, dict | None]:
+    """:func:`run_calibrate`, written to ``cal_path`` while the run directory (and the
+    ``test`` sweep) is held: no render replaces their frames between the fit, the file
+    and the score. Everything that can refuse the job does so before the file is
+    written: the output path (:func:`guard_outputs`), the test sweep (missing, another
+    design or other strips than the run's, unless ``force``).
+
+    Returns
+    -------
+    cal, stats : the table's dict; its score on ``test`` (:func:`run_reduce`'s
+        statistics), None without one
+    """
+    guard_outputs([cal_path], datasets=[out])
+    channel = options.get("channel", "x")
+    with contextlib.ExitStack() as held:
+        ds = held.enter_context(Dataset.open(out, job="calibrate"))
+        test_strips = None
+        if test is not None:
+            test_strips = open_strips(held.enter_context(Dataset.open(test, job="calibrate")),
+                                      channel)
+            source = "exposed" if ds.exposure() is not None else "irradiance"
+            check_belongs(f"--test: {test}", design_of(ds.manifest.resolved_scene)
+                          | {"source": source}, **applied_to(test_strips), force=force,
+                          whose=f"{out}'s")
         cal = run_calibrate(out, spec, **options)
         atomic_write_json(cal_path, cal)
-    return cal
+        if test_strips is None:
+            return cal, None
+        fitted = StageCalibration.from_dict(cal)
+        exp, _, flag = reduce_strips(test_strips, fitted, fitted.reduction.spec,
+                                     options.get("field", "whole"))
+        return cal, _stats(test_strips, exp, flag, options.get("field", "whole"))
 
 
 def load_calibration(path: Path) -> StageCalibration:
-    """A calibration JSON file, or DatasetError with one line naming the file and field."""
+    """A calibration JSON file, validated whole by its schema
+    (:func:`sunstrip.datasets.calibration.parse_calibration`).
+
+    Raises
+    ------
+    DatasetError
+        One line naming the file and the field.
+    """
     data = read_json(Path(path))
-    try:
+    parse_calibration(data, path)   # the types, finite numbers, counts that agree
+    try:                            # the values' meaning: estimator names, ranges
         return StageCalibration.from_dict(data)
-    except (ValueError, AttributeError, KeyError, TypeError, IndexError) as exc:
-        reason = f"missing key {exc}" if isinstance(exc, KeyError) else " ".join(
-            str(exc).split())
+    except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:
+        reason = f"missing key {exc}" if isinstance(exc, KeyError) else one_line(exc)
         raise DatasetError(f"{path}: {reason}") from exc
+
+
+def applied_to(strips: Strips) -> dict:
+    """:func:`check_belongs`'s description of the strips a calibration is applied to."""
+    return {"scene": strips.scene, "run": strips.run, "source": strips.source}
+
+
+def recorded_design(cal: StageCalibration) -> dict:
+    """What a calibration says it was made for: its design (None where an older file
+    does not record it) and its strips' ``source``."""
+    return {"n_pixels": cal.n_pixels} | {key: cal.meta.get(key) for key in (
+        "pitch_um", "focal_length_mm", "source")}
+
+
+def check_belongs(label: str, recorded: Mapping, *, scene: Scene, run: Path | str,
+                  source: str, force: bool = False, hint: str = FORCE_HINT,
+                  whose: str = "the calibration's") -> None:
+    """Refuse a calibration that does not fit the strips it is applied to: one of another
+    design (pixel count, pitch or focal length; :func:`design_difference`), one that does
+    not record its design, or one fitted to other strips (DN against irradiance: its
+    threshold and bias are in their units). Another sweep of the same design (another
+    config hash) fits; ``force`` accepts anything.
+
+    Parameters
+    ----------
+    label : names the input, e.g. ``--cal: c.json``
+    recorded : the calibration's design and source (:func:`recorded_design`)
+    scene, run, source : the strips' (:class:`Strips`' attributes of those names)
+    hint : added to the refusal (how to override it)
+    whose : names the recorded values' owner
+
+    Raises
+    ------
+    DatasetError
+        One line naming the field and both values.
+    """
+    if force:
+        return
+    diff = design_difference(recorded, design_of(scene))
+    if diff is not None:
+        key, mine, theirs = diff
+        if mine is None:
+            raise DatasetError(f"{label}: {whose} record has no {key} (made by an older "
+                               f"sunstrip): run calibrate again{hint}")
+        raise DatasetError(f"{label}: {whose} {key} is {mine:g}, {run}'s {theirs:g}: "
+                           f"another design{hint}")
+    fitted = recorded.get("source")
+    if fitted is not None and fitted != source:
+        raise DatasetError(f"{label}: {whose} strips are {SOURCES.get(fitted, fitted)}, "
+                           f"{run}'s {SOURCES[source]} (a threshold and a bias in other "
+                           f"units){hint}")
 
 
 def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorSpec,
@@ -243,28 +338,40 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
 
 
 def run_reduce(out: Path, spec: EstimatorSpec, cal: StageCalibration | None, csv_path: Path,
-               channel: str = "x", field: str = "whole") -> dict:
+               channel: str = "x", field: str = "whole", *, cal_path: Path | None = None,
+               force: bool = False) -> dict:
     """Angles of every strip to ``csv_path`` and the Parquet file beside it
-    (``.parquet``); returns summary statistics (arcsec)."""
+    (``.parquet``); returns summary statistics (arcsec).
+
+    ``cal`` (read from ``cal_path``) must fit the run (:func:`check_belongs`) unless
+    ``force``; the outputs may not replace a dataset's file or the calibration
+    (:func:`guard_outputs`).
+    """
     table = Path(csv_path)
     if table.suffix == ".parquet":
         raise DatasetError(f"--out: {csv_path} should be the CSV's name; the Parquet file is "
                            "written beside it")
+    guard_outputs([table, table.with_suffix(".parquet")], datasets=[out],
+                  inputs=[(cal_path, f"the calibration it reads ({cal_path})")]
+                  if cal_path is not None else [])
     with Dataset.open(out, job="reduce") as ds:  # held: no render replaces the frames meanwhile
-        for path in (table, table.with_suffix(".parquet")):
-            ds.check_output(path, "--out")
         strips = open_strips(ds, channel)
+        if cal is not None:
+            check_belongs(f"--cal: {cal_path or 'the calibration'}", recorded_design(cal),
+                          **applied_to(strips), force=force)
         exp, pos, flag = reduce_strips(strips, cal, spec, field)
         _write_angles(table, strips, exp, pos, flag, channel, cal)
     return _stats(strips, exp, flag, field)
 
 
 def score_calibration(test: Path, cal: StageCalibration, field: str = "whole",
-                      channel: str = "x") -> dict:
+                      channel: str = "x", *, force: bool = False) -> dict:
     """A calibration's errors on an independent sweep ``test`` (out of sample), as
-    :func:`run_reduce`'s statistics, nothing written."""
+    :func:`run_reduce`'s statistics, nothing written; ``test`` must fit ``cal``
+    (:func:`check_belongs`) unless ``force``."""
     with Dataset.open(test, job="reduce") as ds:
         strips = open_strips(ds, channel)
+        check_belongs(f"--test: {test}", recorded_design(cal), **applied_to(strips), force=force)
         exp, _, flag = reduce_strips(strips, cal, cal.reduction.spec, field)
     return _stats(strips, exp, flag, field)
 
@@ -281,7 +388,9 @@ def _write_angles(table: Path, strips: Strips, exp: Experiment, pos, flag, chann
         "cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS)
     meta = {"run": str(strips.run), "config_hash": strips.manifest_hash,
             "source": strips.source, "channel": channel, "estimator": exp.estimator,
-            "calibration": "lens model" if cal is None else "calibration table"}
+            "calibration": "lens model" if cal is None else "calibration table",
+            "calibrated": "yes" if cal is not None else "no",
+            **({} if cal is not None else {"note": UNCALIBRATED})}
     with AngleTable(table, names, meta) as writer:
         for f0, f1 in frame_pieces(n, k):
             frame = np.repeat(np.arange(f0, f1), k)

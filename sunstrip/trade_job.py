@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from scenes.load import scene_from_dict, scene_inputs
-from sunstrip.datasets import atomic_write_bytes, atomic_write_json
+from sunstrip.datasets import DatasetError, atomic_write_bytes, atomic_write_json, read_json
 from validation.trade_schema import Plan, Point, Settings, plan_study, point_hash
 
 #: Worker processes: one BLAS / OpenMP thread each (Dr.Jit is capped in render.workers).
@@ -149,13 +149,31 @@ def _payload(task: Task, settings: Settings) -> dict:
 
 
 def _read_cache(path: Path) -> dict | None:
-    import json
+    """A point's cached record, or None (computed again, and the entry rewritten) when
+    it is absent, unreadable or not what :func:`compute_point` writes: a figure that is
+    not a number, "inf", "-inf" or null, a note that is not text, another point's hash."""
+    from validation.trade import FIGURES
 
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
+    if not os.path.lexists(path):
         return None
-    return data if isinstance(data, dict) and "figures" in data else None
+    try:
+        data = read_json(path)
+    except DatasetError:
+        return None
+    if not isinstance(data, dict) or data.get("hash", path.stem) != path.stem:
+        return None
+    figures, note = data.get("figures"), data.get("note", "")
+    if not isinstance(figures, dict) or not isinstance(note, str) or \
+            not all(k in figures and _is_figure(figures[k]) for k in FIGURES):
+        return None
+    return data
+
+
+def _is_figure(v) -> bool:
+    """A figure as :func:`_plain` writes it: a finite number, "inf", "-inf" or None."""
+    if v is None or isinstance(v, str):
+        return v in (None, "inf", "-inf")
+    return isinstance(v, int | float) and math.isfinite(v)
 
 
 @contextlib.contextmanager

@@ -28,7 +28,8 @@ def test_the_readme_is_a_newcomers_page():
     assert "../shared" not in README
     for link in re.findall(r"\]\(([^)#]+)\)", README):
         assert (ROOT / link).exists(), link                    # no link leaves the repository
-    assert README.startswith("```sh\nmake demo") and "\nmake test" in README[:200]
+    # the title first, then the two set-up commands (no code block before the title)
+    assert README.startswith("# sunstrip\n\n```sh\nmake demo") and "\nmake test" in README[:220]
 
 
 @pytest.fixture(scope="module")

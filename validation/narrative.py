@@ -12,6 +12,7 @@ import numpy as np
 from validation.narrative_cases import case_sections
 from validation.report import Heading, Image, Paragraph, Table
 from validation.unknowns_report import section as unknowns_section
+from validation.unknowns_score import HEADLINE
 
 
 def _f(v, digits=3) -> str:
@@ -27,6 +28,82 @@ def _cmp(a: float, b: float, rel: float = 0.1) -> str:
 def _verdict(value: float, limit: float) -> str:
     return (f"meets the paper's {limit:g}\"" if value < limit
             else f"misses the paper's {limit:g}\" by {value - limit:.2f}\"")
+
+
+def _better_side(key: str | None) -> int:
+    """Which way a row is better than the paper: -1 lower (errors, sigmas), +1 higher (a
+    subdivision), 0 neither (the design's own figures: pixel angle, field, n, A)."""
+    key = key or ""
+    if key.startswith("subdivision"):
+        return 1
+    if key.endswith("_arcsec") and key != "pixel_angle_arcsec":
+        return -1
+    return 0
+
+
+def _interval(tolerance: str) -> tuple[float, float]:
+    """(low, high) of a row's "tolerance (paper)": "< 2", ">= 28.88" or "1.85-1.95"."""
+    if tolerance.startswith("<"):
+        return -np.inf, float(tolerance[1:])
+    if tolerance.startswith(">="):
+        return float(tolerance[2:]), np.inf
+    lo, _, hi = tolerance.partition("-")
+    return float(lo), float(hi)
+
+
+def paper_tally(table: list[dict]) -> dict[str, list[dict]]:
+    """The summary table's rows compared with the paper, by outcome: ``within`` its
+    interval, ``better`` than it (past the interval on the good side: a smaller error, a
+    larger subdivision), ``missed`` (past it on the bad side, or a figure of the design
+    that differs), and ``fitted`` (inside it by construction; not a prediction)."""
+    out: dict[str, list[dict]] = {"within": [], "better": [], "missed": [], "fitted": []}
+    for row in table:
+        v = row["vs_paper"]
+        if v == "fitted":
+            out["fitted"].append(row)
+        elif v is True:
+            out["within"].append(row)
+        elif v is False:
+            side = _better_side(row.get("key"))
+            lo, hi = _interval(row["paper_tolerance"])
+            value = row["simulated"]
+            good = (side < 0 and value < lo) or (side > 0 and value > hi)
+            out["better" if good else "missed"].append(row)
+    return out
+
+
+def tally_text(table: list[dict], detail: bool = False) -> str:
+    """"5 of 15 predicted rows within the paper's figures, 1 better than them, 9 miss
+    them (3 more fitted to them)"; ``detail`` names the better rows and their values."""
+    t = paper_tally(table)
+    compared = len(t["within"]) + len(t["better"]) + len(t["missed"])
+    fitted = f" ({len(t['fitted'])} more fitted to them)" if t["fitted"] else ""
+    unit = {True: "\"", False: ""}
+    better = "; ".join(f"{row['quantity'].split(' (')[0]}: {_f(row['simulated'])}"
+                       f"{unit['arcsec' in row['quantity']]} against the paper's "
+                       f"{row['paper']}{unit['arcsec' in row['quantity']]}"
+                       for row in t["better"])
+    return (f"{len(t['within'])} of {compared} predicted rows within the paper's figures, "
+            f"{len(t['better'])} better than them{f' ({better})' if detail and better else ''}"
+            f", {len(t['missed'])} miss{'es' * (len(t['missed']) == 1)} them{fitted}")
+
+
+def verdict(m: dict) -> str:
+    """The report's opening sentence: the paper's < 2\" over what it leaves open (when the
+    run has that space), at the preset point, and the table's rows against the paper."""
+    preset = m["calibrated_max_error_arcsec"]
+    at = (f"the largest calibrated error over the whole +-{m['field_half_deg']:g} deg field "
+          f"(`{m['estimator']}`) is {_f(preset)}\" at the preset point, which "
+          f"{_verdict(preset, 2.0)}")
+    u = m.get("unknowns")
+    if u:
+        row = u["rows"][HEADLINE]
+        h = row["holds_fraction"]
+        at = (f"the paper's < 2\" holds in {100 * h:.0f} % (+-"
+              f"{100 * np.sqrt(h * (1 - h) / u['n_points']):.0f} %) of what the paper leaves "
+              f"open ({u['n_points']} points; median {_f(row['median'])}\", 5-95 % "
+              f"{_f(row['p5'])}-{_f(row['p95'])}\"), and " + at)
+    return f"Verdict: {at}; {tally_text(m['table'], detail=True)}."
 
 
 def _where(exp) -> str:

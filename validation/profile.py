@@ -7,11 +7,12 @@ the renderer. Pure numpy.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import beta, betainc, gamma
 
 
 def chord_coefficients(n_terms: int) -> np.ndarray:
     """c_k = sqrt(pi) Gamma(k/2 + 1) / Gamma(k/2 + 3/2), k = 0 .. n_terms - 1."""
+    from scipy.special import gamma  # here: scipy.special is slow to load, inspect needs none
+
     k = np.arange(n_terms)
     return np.sqrt(np.pi) * gamma(k / 2 + 1) / gamma(k / 2 + 1.5)
 
@@ -53,6 +54,8 @@ def chord_antiderivative(u: np.ndarray, radius: float, coeffs) -> np.ndarray:
     With s = u / R and w = (1 + s) / 2, the integral of (1 - s^2)^a over [-1, s] is
     2^(2a + 1) B(a + 1, a + 1) I_w(a + 1, a + 1), I the regularised incomplete beta.
     """
+    from scipy.special import beta, betainc
+
     w = (np.clip(np.asarray(u, dtype=np.float64) / radius, -1.0, 1.0) + 1.0) / 2.0
     c = chord_coefficients(len(coeffs))
     out = np.zeros_like(w)

@@ -472,7 +472,7 @@ def write_report(r: Results, out: Path) -> Document:
 
 
 def _blocks(r: Results, m: dict) -> list:
-    from validation.narrative import narrative
+    from validation.narrative import narrative, verdict
 
     t = m["table"]
     table = Table(("quantity", "paper", "simulated: the preset point",
@@ -508,5 +508,6 @@ def _blocks(r: Results, m: dict) -> list:
                     f"{tm.render_s:.0f} s, tolerance Monte Carlo {tm.monte_carlo_s:.0f} s, "
                     f"the unknowns' space {tm.unknowns_s:.0f} s, "
                     f"analysis {tm.analysis_s:.0f} s)", 1),
+            Paragraph(verdict(m)),   # the report opens with its verdict
             table, *([why] if fitted else []), *narrative(r, m),
             *(flight_report.blocks(r.flight, m) if r.flight is not None else [])]

@@ -20,10 +20,10 @@ from validation.summary import PAPER_ROWS
 
 #: The figures plotted against each varied parameter: (key, label).
 PLOTTED = (
-    ("centroid_sigma_arcsec", "random sigma (paper noise) [\"]"),
-    ("crlb_sigma_arcsec", "Cramer-Rao bound [\"]"),
-    ("efficiency", "efficiency (CRLB / sigma)^2"),
-    ("budget_sigma_arcsec", "budget sigma (A6 / exact) [\"]"),
+    ("centroid_sigma_arcsec", "random sigma, white noise (paper_delta) [\"]"),
+    ("crlb_sigma_arcsec", "Cramer-Rao bound, white noise [\"]"),
+    ("efficiency", "efficiency (CRLB / sigma)^2, white noise"),
+    ("budget_sigma_arcsec", "budget sigma (physical: exact; paper: A6) [\"]"),
     ("calibrated_3sigma_arcsec", "3 sigma after calibration [\"]"),
     ("calibrated_max_error_arcsec", "calibrated max error, whole field [\"]"),
     ("calibrated_max_error_central_arcsec", "calibrated max error, central field [\"]"),
@@ -34,6 +34,10 @@ PLOTTED = (
 COMPARED = ("pixels_covered", "centroid_sigma_arcsec", "crlb_sigma_arcsec",
             "s_curve_pp_arcsec", "calibrated_max_error_arcsec",
             "calibrated_max_error_central_arcsec", "subdivision")
+#: The results table's columns that are under the white-noise model whatever the point's
+#: detector.noise_model (validation.trade's fixed angles), and the physical noise's own.
+WHITE = ("centroid_sigma_arcsec", "crlb_sigma_arcsec")
+PHYSICAL = ("physical_sigma_arcsec",)
 #: Relative difference under which analytic and render are said to agree.
 AGREE = 0.10
 STYLE = {"analytic": "--", "render": "-"}
@@ -115,8 +119,10 @@ def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
     return np.asarray(sorted(front, key=lambda i: fov[i]), dtype=int)
 
 
-def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcsec") -> Figure:
-    """Calibrated error against field of view, the Pareto front, the base design marked."""
+def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcsec",
+                  base_label: str = "the base scene") -> Figure:
+    """Calibrated error against field of view, the Pareto front, the base design marked
+    (``base_label``: what it is, see :func:`base_label`)."""
     fig = Figure(figsize=(7.5, 5.4), layout="constrained")
     ax = fig.subplots()
     for fid in sorted({r["fidelity"] for r in rows}):
@@ -131,7 +137,7 @@ def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcse
         base = [i for i, r in enumerate(sel) if "base design" in r["role"]]
         if base:
             ax.plot(fov[base], err[base], "*", markersize=16, mec="k",
-                    label=f"{fid}: the paper's design (base scene)")
+                    label=f"{fid}: {base_label}")
     ax.plot([float(PAPER_ROWS["fov"][0])], [PAPER_ROWS["max_error"][2]], "kx", markersize=10,
             label="the paper's claim (2.4 deg, < 2\")")
     ax.set_xlabel("field of view [deg]")
@@ -210,6 +216,38 @@ def _problems(rows: list[dict], keys: tuple[str, ...]) -> list:
                          r.get("error") or r.get("note")) for r in bad))]
 
 
+def base_label(plan) -> str:
+    """What the base design is: "the paper's design (preset feng1987)" only when the
+    study's base is a shipped preset of the paper's sensor, else "the base scene (NAME)"."""
+    from scenes.load import PRESET_DIR, SceneError, resolve_base
+
+    base = plan.study.base
+    try:
+        path = resolve_base(base, plan.source)
+    except SceneError:
+        return f"the base scene ({base})"
+    if path.resolve().parent == PRESET_DIR and path.stem.startswith("feng1987"):
+        return f"the paper's design (preset {path.stem})"
+    return f"the base scene ({base})"
+
+
+def noise_note(plan, physical_shown: bool) -> str:
+    """Which noise model each of the results table's figures is under."""
+    models = sorted({p.scene.detector.noise_model for p in (*plan.points, plan.base_design)})
+    own = " and ".join(f"`{m}`" for m in models)
+    where = ("its `physical_sigma_arcsec` column here and in results.csv"
+             if physical_shown else "results.csv's `physical_sigma_arcsec`")
+    return ("Noise models: `centroid_sigma_arcsec` and `crlb_sigma_arcsec` (and the "
+            "efficiency) are the thresholded centroid at five fixed angles under the "
+            "white-noise model, Gaussian with sigma = `detector.paper_delta` x the "
+            "noise-free peak (delta read as 1 sigma), whatever the point's "
+            "`detector.noise_model`; the physical noise's sigma (shot + read + "
+            f"quantisation, points with `noise_model = \"physical\"`) is {where}, its "
+            "first-order prediction `physical_predicted_sigma_arcsec`. The calibrated "
+            "figures (max errors, 3 sigma, subdivision) use each point's own "
+            f"`detector.noise_model` (here {own}); the S-curve is noise-free.")
+
+
 def _slug(key: str) -> str:
     return key.replace(".", "_")
 
@@ -242,20 +280,24 @@ def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: i
                   "point's threshold; the calibrated figures use the point's estimator. "
                   "Seeds are fixed, so points differ only by their parameters."),
     ]
+    physical = any(math.isfinite(_num(r.get(k))) for r in rows for k in PHYSICAL)
     shown = ("calibrated_max_error_arcsec", "calibrated_max_error_central_arcsec",
-             "calibrated_3sigma_arcsec", "subdivision", "centroid_sigma_arcsec",
-             "crlb_sigma_arcsec", "s_curve_pp_arcsec", "fov_deg")
-    blocks.append(Table(("fidelity", "role", *keys, *shown),
+             "calibrated_3sigma_arcsec", "subdivision", *WHITE,
+             *(PHYSICAL if physical else ()), "s_curve_pp_arcsec", "fov_deg")
+    names = tuple(f"{k} (white noise)" if k in WHITE else f"{k} (physical noise)"
+                  if k in PHYSICAL else k for k in shown)
+    blocks.append(Table(("fidelity", "role", *keys, *names),
                         tuple((r["fidelity"], r["role"], *(_fmt(r[k]) for k in keys),
                                *(_fmt(r[k]) for k in shown)) for r in rows),
-                        caption="Results (every figure of every point is in results.csv)."))
+                        caption="Results (every figure of every point is in results.csv). "
+                                + noise_note(plan, physical)))
     blocks += _problems(rows, keys)
     blocks.append(Heading("Accuracy against field of view", 2))
-    save_figure(pareto_figure(rows), out / "pareto.png")
+    label = base_label(plan)
+    save_figure(pareto_figure(rows, base_label=label), out / "pareto.png")
     blocks.append(Image("pareto.png", "Calibrated maximum error (whole field) against the "
                         "field of view; the Pareto front joins the points no other beats on "
-                        "both; the star is the base scene (the paper's design), the cross the "
-                        "paper's claim."))
+                        f"both; the star is {label}, the cross the paper's claim."))
     blocks.append(Heading("Figures against each parameter", 2))
     for key in keys:
         name = f"vs_{_slug(key)}.png"

@@ -2,7 +2,8 @@
 
 A study TOML file::
 
-    base = "feng1987"            # a preset or a scene file (relative to the study file)
+    base = "feng1987"            # a preset or a scene file (relative to the study file;
+                                 # it may have a base of its own: docs/trades.md)
     combine = "product"          # or "zip": the i-th values of every list together
     [fixed]                      # optional: dotted keys set on every point
     "detector.noise_model" = "paper"
@@ -37,7 +38,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from centroid.registry import NEEDS_REFERENCE, EstimatorSpec
-from scenes.load import SceneError, _one_line, load_scene, replace, scene_inputs
+from scenes.load import SceneError, _one_line, load_scene, replace, resolve_base, scene_inputs
 from scenes.schema import Scene
 
 #: Bump when a point's computation changes, so old cache entries are not reused.
@@ -245,8 +246,10 @@ def plan_study(path: Path | str) -> Plan:
     """Read a study file and validate every point; raise :class:`StudyError` if any fails."""
     path = Path(path)
     study = read_study(path)
-    base_ref = path.parent / study.base
-    base = load_scene(base_ref if base_ref.is_file() else study.base)
+    try:  # a scene file beside the study (which may itself have a base), or a preset
+        base = load_scene(resolve_base(study.base, path))
+    except SceneError as exc:
+        raise StudyError(str(exc)) from exc
     inputs = scene_inputs(base)
     for table, keys in (("fixed", study.fixed), ("vary", study.vary)):
         for key in keys:

@@ -2,8 +2,10 @@
 
 :class:`Dataset` creates and opens a run directory (manifest.json, frames.exr,
 exposed.zarr; its lock, its commits, its temporaries); :func:`open_dataset` gives it as a
-lazy ``xarray.Dataset``. The jobs go through this package for every file; it imports
-scenes, detector (constants), numpy, OpenEXR, xarray and zarr, never the jobs.
+lazy ``xarray.Dataset``. :func:`guard_outputs` is every writer's rule for its output
+paths; :mod:`~sunstrip.datasets.calibration` the calibration record's schema. The jobs go
+through this package for every file; it imports scenes, detector and centroid (constants),
+numpy, OpenEXR, xarray and zarr, never the jobs.
 
 The atomic writers and :class:`DatasetError` load at once; the rest (and xarray, zarr,
 OpenEXR with it) on first use, so that a job which only writes a JSON file stays light.
@@ -23,6 +25,7 @@ _LAZY = {
     "SCHEMA_VERSION": "models", "Exposure": "models", "Manifest": "models",
     "EXPOSED": "run_dir", "FRAMES": "run_dir", "MANIFEST": "run_dir", "UNITS_NOTE": "run_dir",
     "Dataset": "run_dir", "rendered_hash": "run_dir",
+    "guard_outputs": "run_dir", "output_locks": "run_dir", "run_dir_of": "run_dir",
     "CHUNK_STRIPS": "view", "frame_pieces": "view", "open_dataset": "view",
     "AngleTable": "angles",
 }

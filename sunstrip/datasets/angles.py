@@ -12,8 +12,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from sunstrip.datasets.files import (
     DatasetError,
@@ -62,6 +60,9 @@ class AngleTable:
         for target in (self.csv_path, self.parquet_path):
             remove_stale_temps(target.parent, target.name)
         self._tmp_csv, self._tmp_parquet = temp_path(self.csv_path), temp_path(self.parquet_path)
+        import pyarrow as pa  # here, not at import: calibrate loads this module, writes no table
+        import pyarrow.parquet as pq
+
         types = [pa.int64() if n in INTEGER_COLUMNS else pa.float64() for n in names]
         schema = pa.schema(list(zip(names, types, strict=True)),
                            metadata=describe(metadata))
@@ -77,9 +78,13 @@ class AngleTable:
         """Append rows: one array per column, in :attr:`names` order."""
         if tuple(columns) != self.names:
             raise ValueError(f"columns {tuple(columns)}, expected {self.names}")
+        import pyarrow as pa
+
         self._csv.writelines(csv_lines(columns))
-        self._parquet.write_table(pa.table({n: np.asarray(v) for n, v in columns.items()},
-                                           schema=self._parquet.schema))
+        schema = self._parquet.schema
+        self._parquet.write_table(pa.Table.from_arrays(
+            [_arrow_column(v, schema.field(n).type) for n, v in columns.items()],
+            schema=schema))
 
     def __enter__(self) -> AngleTable:
         return self
@@ -105,6 +110,17 @@ class AngleTable:
             remove_path(self._tmp_parquet)
 
 
+def _arrow_column(values, arrow_type):
+    """A column as an Arrow array without nulls (NaN stays a value), made from the numpy
+    buffer: ``pa.array`` of a numpy array loads pandas (half a second) to ask whether it
+    is categorical."""
+    import pyarrow as pa
+
+    dtype = np.int64 if pa.types.is_integer(arrow_type) else np.float64
+    data = np.ascontiguousarray(np.asarray(values).astype(dtype, casting="safe", copy=False))
+    return pa.Array.from_buffers(arrow_type, data.size, [None, pa.py_buffer(data.ravel())])
+
+
 def parquet_path(csv_path: Path) -> Path:
     """The Parquet file beside a CSV: the same name, suffix ``.parquet``."""
     return Path(csv_path).with_suffix(".parquet")
@@ -112,6 +128,8 @@ def parquet_path(csv_path: Path) -> Path:
 
 def read_parquet_metadata(path: Path) -> dict[str, str]:
     """The key-value metadata of an angle table's Parquet file (for tests and users)."""
+    import pyarrow.parquet as pq
+
     meta = pq.read_schema(path).metadata or {}
     return {k.decode(): v.decode() for k, v in meta.items() if not k.startswith(b"ARROW")}
 

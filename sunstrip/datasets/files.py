@@ -14,6 +14,7 @@ import json
 import os
 import secrets
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,10 +28,13 @@ __all__ = [
     "json_text",
     "one_line",
     "read_json",
+    "read_text_limited",
     "remove_path",
     "remove_stale_temps",
     "temp_path",
+    "temp_target",
     "write_durable",
+    "write_failure",
 ]
 
 TEMP_SUFFIX = ".tmp"
@@ -154,14 +158,40 @@ def _atomic_file(path: str | os.PathLike[str], mode: str, **kwargs):
         fsync_directory(target.parent)
 
 
+def temp_target(path: str | os.PathLike[str]) -> Path:
+    """The file a temporary of :func:`temp_path` stands for (``path`` itself when it is
+    not one): what a message names."""
+    path = Path(path)
+    if _temp_owner(path.name) is None:
+        return path
+    return path.with_name(path.name[1:].rsplit(".", 3)[0])
+
+
+def write_failure(path: str | os.PathLike[str], exc: BaseException) -> DatasetError:
+    """The one line of a failed write (a full disk, say) of ``path`` or of its temporary:
+    the file the user knows, and the reason."""
+    reason = getattr(exc, "strerror", None) or one_line(exc)
+    return DatasetError(f"{temp_target(path)}: cannot write ({reason}); what was there "
+                        "before is intact")
+
+
 def write_durable(path: Path, data: bytes) -> None:
     """Write a new file (a temporary, renamed later by a commit) and fsync it; on failure
-    remove it."""
+    remove it.
+
+    Raises
+    ------
+    DatasetError
+        The write failed (a full disk): naming the file the temporary stands for.
+    """
     try:
         with open(path, "xb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+    except OSError as exc:
+        remove_path(path)
+        raise write_failure(path, exc) from exc
     except BaseException:
         remove_path(path)
         raise
@@ -216,17 +246,94 @@ def json_text(obj: Any, indent: str = "") -> str:
     return json.dumps(obj, allow_nan=False)
 
 
-def read_json(path: Path) -> Any:
-    """A JSON file's content, or DatasetError: missing, unreadable, not JSON."""
+#: The largest JSON input read: a manifest of about 1.2 million frames (render refuses a
+#: sweep whose manifest would be larger); calibrations, models and caches are far smaller.
+MAX_JSON_BYTES = 64 << 20
+#: The deepest nesting of lists and objects in a JSON input (the product's files: < 10).
+MAX_JSON_DEPTH = 100
+
+
+def _json_depth(obj: Any, limit: int) -> int:
+    """How deeply ``obj``'s lists and objects nest (1 for a flat one), counted without
+    recursion; stops once past ``limit``."""
+    if not isinstance(obj, dict | list):
+        return 0
+    deepest, stack = 0, [(obj, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > deepest:
+            deepest = depth
+            if deepest > limit:
+                break
+        children = node.values() if isinstance(node, dict) else node
+        stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
+    return deepest
+
+
+def read_text_limited(path: Path, max_bytes: int = MAX_JSON_BYTES, what: str = "file"
+                      ) -> str:
+    """A regular file's UTF-8 text, or DatasetError: missing, a directory, not a regular
+    file (a FIFO or a device, refused without blocking on it), larger than ``max_bytes``,
+    unreadable or not UTF-8."""
     try:
-        text = path.read_text(encoding="utf-8")
+        st = os.stat(path)
     except FileNotFoundError as err:
         raise DatasetError(f"{path}: missing") from err
-    except IsADirectoryError as err:
-        raise DatasetError(f"{path}: is a directory, not a JSON file") from err
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read ({one_line(exc)})") from exc
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from exc
+    if stat.S_ISDIR(st.st_mode):
+        raise DatasetError(f"{path}: is a directory, not a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise DatasetError(f"{path}: not a regular file ({_file_kind(st.st_mode)}); a "
+                           f"{what} is read only from a regular file")
     try:
-        return json.loads(text)
+        # O_NONBLOCK: a FIFO put in its place since the stat does not block the open
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") from exc
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise DatasetError(f"{path}: not a regular file ({_file_kind(st.st_mode)}); a "
+                               f"{what} is read only from a regular file")
+        if st.st_size > max_bytes:
+            raise DatasetError(f"{path}: {st.st_size / 2**20:.1f} MiB, larger than any "
+                               f"{what} sunstrip reads ({max_bytes >> 20} MiB)")
+        try:
+            data = f.read(max_bytes + 1)
+        except OSError as exc:
+            raise DatasetError(f"{path}: cannot read ({one_line(exc.strerror or exc)})") \
+                from exc
+    if len(data) > max_bytes:  # it grew since the fstat
+        raise DatasetError(f"{path}: larger than any {what} sunstrip reads "
+                           f"({max_bytes >> 20} MiB)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{path}: cannot read ({one_line(exc)})") from exc
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a plain file"
+
+
+def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES,
+              max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """A JSON file's content, or DatasetError: missing, not a regular file, larger than
+    ``max_bytes``, unreadable, not JSON, or nested deeper than ``max_depth``."""
+    text = read_text_limited(Path(path), max_bytes, "JSON file")
+    try:
+        data = json.loads(text)
+    except RecursionError as err:  # the parser's own limit (about 1000 levels)
+        raise DatasetError(f"{path}: lists or objects nested deeper than {max_depth} "
+                           "levels; not a file sunstrip wrote") from err
     except ValueError as exc:
         raise DatasetError(f"{path}: not valid JSON ({one_line(exc)})") from exc
+    if _json_depth(data, max_depth) > max_depth:
+        raise DatasetError(f"{path}: lists or objects nested deeper than {max_depth} "
+                           "levels; not a file sunstrip wrote")
+    return data

@@ -29,7 +29,13 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from sunstrip.datasets.files import DatasetError, fsync_directory, one_line, remove_path
+from sunstrip.datasets.files import (
+    DatasetError,
+    fsync_directory,
+    one_line,
+    remove_path,
+    write_failure,
+)
 
 EXR_START = bytes.fromhex("762f3101") + (2).to_bytes(4, "little")
 """Magic number and version field of a single-part scanline OpenEXR file (no flags)."""
@@ -63,6 +69,12 @@ def write_frames(path: Path, channels: dict[str, np.ndarray], attributes: dict[s
     -------
     int
         The CRC-32 of the file written.
+
+    Raises
+    ------
+    DatasetError
+        The write failed (a full disk: the library's ``RuntimeError: Failed to write
+        pixel data``, or the fsync's OSError), naming the file the temporary stands for.
     """
     header = {"compression": COMPRESSION, "type": OpenEXR.scanlineimage} | attributes
     pixels = {name: np.ascontiguousarray(a, np.float32) for name, a in channels.items()}
@@ -71,12 +83,24 @@ def write_frames(path: Path, channels: dict[str, np.ndarray], attributes: dict[s
             OpenEXR.File(header, pixels, num_threads=THREADS).write(str(path))
         with open(path, "rb") as f:
             os.fsync(f.fileno())
+    except (OSError, RuntimeError) as exc:
+        remove_path(path)
+        raise write_failure(path, _library_reason(exc)) from exc
     except BaseException:
         remove_path(path)
         raise
     with contextlib.suppress(OSError):
         fsync_directory(path.parent)
     return file_crc32(path)
+
+
+def _library_reason(exc: BaseException) -> BaseException:
+    """The reason in the library's message, without the temporary's name: ``Failed to
+    write pixel data to image file "PATH". No space left on device.`` gives the last
+    sentence."""
+    if isinstance(exc, OSError) or '". ' not in str(exc):
+        return exc
+    return RuntimeError(one_line(str(exc).rsplit('". ', 1)[1]).rstrip("."))
 
 
 def _expected_header(n_frames: int, n_pixels: int, attributes: dict[str, str]) -> dict:
@@ -138,7 +162,7 @@ def read_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
     names : the channel names expected
     n_frames, n_pixels : the image's height and width expected
     attributes : the ``sunstrip_*`` attributes expected, exactly
-    crc32 : the file's CRC-32 expected, or None (layout 1: not recorded)
+    crc32 : the file's CRC-32 expected (None is refused: nothing to check it by)
 
     Returns
     -------
@@ -248,6 +272,9 @@ def check_frames(path: Path, *, names: list[str], n_frames: int, n_pixels: int,
     if start != EXR_START:
         raise DatasetError(f"{path}: not a single-part scanline OpenEXR file (version "
                            f"field {start[4:].hex()})")
+    if crc32 is None:
+        raise DatasetError(f"{path}: no CRC-32 recorded for it (the manifest's frames_crc32 "
+                           "is null), so it cannot be checked")
     checksum = Checksum(path, crc32)
     try:
         head = _open(path, header_only=True)

@@ -74,8 +74,8 @@ class Manifest(_Record):
     versions: RenderVersions
     wall_time_s: float = Field(ge=0)
     created_utc: str
-    frames_crc32: Crc32 | None = Field(None, description="CRC-32 of frames.exr's pixels "
-                                       "(channels in name order, rows first); None: legacy")
+    frames_crc32: Crc32 | None = Field(None, description="CRC-32 of frames.exr; None only "
+                                       "while a layout-1 manifest is parsed (refused else)")
     non_finite_pixels: int = Field(0, ge=0, description="NaN or infinite irradiance values")
 
     _scene: Scene = PrivateAttr()
@@ -85,6 +85,11 @@ class Manifest(_Record):
         try:
             scene = scene_from_resolved(self.scene, source="scene")
         except SceneError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, ValidationError) and any(  # keys this version does not know
+                    e["type"] in ("missing", "extra_forbidden") for e in cause.errors()):
+                raise ValueError(f"made by an older sunstrip ({self.versions.sunstrip}; its "
+                                 f"{exc}): render it again") from exc
             raise ValueError(str(exc)) from exc
         if config_hash(scene) != self.config_hash:
             raise ValueError("config_hash: does not match the manifest's scene")
@@ -130,7 +135,7 @@ class Exposure(_Record):
     schema_version: Literal[2]
     kind: Literal["sunstrip.exposure"]
     config_hash: Sha256
-    frames_crc32: Crc32 | None
+    frames_crc32: Crc32
     detector: dict[str, Any]
     detector_hash: Sha256
     noise_seed: int = Field(ge=0)
@@ -219,6 +224,12 @@ def parse_manifest(data: Any, path: Path | str) -> tuple[Manifest, bool]:
     elif isinstance(data, dict) and data.get("schema_version") not in (None, SCHEMA_VERSION):
         raise DatasetError(f"{path}: schema_version: {data.get('schema_version')!r} is not "
                            f"{SCHEMA_VERSION} (written by another sunstrip version)")
+    elif (isinstance(data, dict) and data.get("schema_version") == SCHEMA_VERSION
+          and data.get("frames_crc32") is None):
+        # a null (or left out) checksum must not turn the check of frames.exr off
+        state = "null" if "frames_crc32" in data else "missing"
+        raise DatasetError(f"{path}: frames_crc32: {state}; frames.exr cannot be checked "
+                           "without it (render it again)")
     return _validate(Manifest, data, path), legacy
 
 

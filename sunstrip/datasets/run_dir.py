@@ -15,8 +15,10 @@ holds it shared. Opening replays an interrupted commit and removes stale tempora
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,7 +36,7 @@ from sunstrip.datasets.files import (
     write_durable,
 )
 from sunstrip.datasets.journal import JOURNAL_NAME, TRASH_PREFIX, commit, empty_trash, replay
-from sunstrip.datasets.lock import LOCK_NAME, DirLock
+from sunstrip.datasets.lock import LOCK_NAME, DirLock, writer_note
 from sunstrip.datasets.models import (
     IRRADIANCE_UNITS,
     Manifest,
@@ -60,6 +62,9 @@ FRAMES_DERIVED = ("strips.png", "strips_y.png", "coupling.json", "coupling.png")
 #: both kinds when it commits, a new exposure the second.
 EXPOSURE_DERIVED = ("exposed.png", "exposed_y.png", "ptc.png", "cal.json", "angles.csv",
                     "angles.parquet")
+#: A run directory's own files (every hidden name in it is its own too: the lock, a
+#: commit's journal, temporaries, the render's resume area).
+OWN_FILES = (MANIFEST, FRAMES, EXPOSED, LEGACY_EXPOSED)
 
 
 def _needs_tidy(path: Path) -> bool:
@@ -92,7 +97,15 @@ def _load_manifest(path: Path) -> tuple[Manifest, bool]:
     file = path / MANIFEST
     if not file.exists():
         raise DatasetError(f"{file}: missing (is {path} a render output?)")
-    return parse_manifest(read_json(file), file)
+    manifest, legacy = parse_manifest(read_json(file), file)
+    frames = path / FRAMES
+    if legacy and manifest.frames_crc32 is None and frames.is_file():
+        try:  # layout 1 recorded no CRC-32: frames.exr as found, so that expose records it
+            crc = frames_file.file_crc32(frames)
+        except OSError as exc:
+            raise DatasetError(f"{frames}: cannot read ({exc.strerror or exc})") from exc
+        manifest = manifest.model_copy(update={"frames_crc32": crc})
+    return manifest, legacy
 
 
 class Dataset:
@@ -202,29 +215,15 @@ class Dataset:
         return self.path / EXPOSED
 
     def check_output(self, path: str | os.PathLike[str], option: str) -> None:
-        """Refuse an output path that resolves into the dataset's own files.
+        """Refuse an output path that resolves into the dataset's own files, or into
+        another run directory (:func:`guard_outputs`, this dataset the writer's input).
 
         Raises
         ------
         DatasetError
             ``<option>: <path> is this dataset's <file>; write the output elsewhere``.
         """
-        target = Path(os.path.realpath(path))
-        root = Path(os.path.realpath(self.path))
-        if target == root:
-            raise DatasetError(f"{option}: {path} is the run directory itself")
-        own = [MANIFEST, FRAMES, EXPOSED, LEGACY_EXPOSED, LOCK_NAME, JOURNAL_NAME]
-        for name in own:
-            mine = Path(os.path.realpath(root / name))
-            if target == mine or mine in target.parents:
-                raise DatasetError(f"{option}: {path} is this dataset's {name}; write the "
-                                   "output elsewhere")
-        if target.parent == root and target.name.startswith("."):
-            raise DatasetError(f"{option}: {path} is a hidden file of the dataset's; write "
-                               "the output elsewhere")
-        for parent in target.parents:
-            if parent.parent == root and parent.name.startswith(PARTIAL_PREFIX):
-                raise DatasetError(f"{option}: {path} is inside the render's resume area")
+        guard_outputs([path], option=option, datasets=[self.path])
 
     # --- frames ----------------------------------------------------------------------
 
@@ -382,3 +381,130 @@ def rendered_hash(path: str | os.PathLike[str]) -> str | None:
     except DatasetError:
         return None
 
+
+# --- outputs -------------------------------------------------------------------------
+
+PathLike = str | os.PathLike[str]
+
+
+def is_run_dir(path: PathLike) -> bool:
+    """Whether ``path`` is a run directory: a directory with a manifest.json or a .lock,
+    and beside it one of a dataset's files (frames.exr, exposed.zarr, a commit's journal,
+    a render's resume area) or a manifest that says it is sunstrip's. A damaged dataset
+    is one too; a .lock alone is not (other tools use the name: pytest's temporary
+    directories have one)."""
+    def has(name: str) -> bool:
+        return os.path.lexists(os.path.join(path, name))
+
+    manifest, lock = has(MANIFEST), has(LOCK_NAME)
+    if not (manifest or lock) or not os.path.isdir(path):
+        return False
+    if any(has(name) for name in (FRAMES, EXPOSED, LEGACY_EXPOSED, JOURNAL_NAME)):
+        return True
+    if lock:
+        with contextlib.suppress(OSError):
+            if any(n.startswith(PARTIAL_PREFIX) for n in os.listdir(path)):
+                return True
+    if manifest:
+        with contextlib.suppress(OSError):  # never blocks: a FIFO is not opened
+            file = os.path.join(path, MANIFEST)
+            if os.path.isfile(file):
+                with open(file, "rb") as f:
+                    return b"sunstrip." in f.read(4096)
+    return False
+
+
+def run_dir_of(path: PathLike) -> Path | None:
+    """The innermost run directory that holds ``path`` (resolved), or is it; else None."""
+    target = Path(os.path.realpath(path))
+    for candidate in (target, *target.parents):
+        if is_run_dir(candidate):
+            return candidate
+    return None
+
+
+def _refusal(path: PathLike, option: str, root: Path, target: Path, own: bool) -> str | None:
+    """Why output ``path`` (resolved: ``target``, in run directory ``root``) is refused;
+    None when it may be written (a derived output in the writer's own dataset)."""
+    elsewhere = "write the output elsewhere"
+    if target == root:
+        what = "the run directory itself" if own else "a run directory (a dataset)"
+        return f"{option}: {path} is {what}; {elsewhere}"
+    parts = target.relative_to(root).parts
+    first = parts[0]
+    given = Path(path)
+    if given.parts[-len(parts):] == parts:  # the directory as given (no link below it)
+        root = given.parents[len(parts) - 1]
+    if own:
+        if first.startswith(PARTIAL_PREFIX):
+            return f"{option}: {path} is inside the render's resume area"
+        if first in OWN_FILES or first in (LOCK_NAME, JOURNAL_NAME):
+            return f"{option}: {path} is this dataset's {first}; {elsewhere}"
+        if first.startswith("."):
+            return f"{option}: {path} is a hidden file of the dataset's; {elsewhere}"
+        return None
+    what = f"{root}'s {first}" if first in OWN_FILES or first.startswith(".") \
+        else f"inside the run directory {root}"
+    note = writer_note(root)
+    held = f", which is locked by {note}" if note else ""
+    return (f"{option}: {path} is {what}, another dataset{held} (a dataset holds only what "
+            f"is made from it); {elsewhere}")
+
+
+def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
+                  datasets: Iterable[PathLike] = (),
+                  inputs: Iterable[tuple[PathLike, str]] = ()) -> None:
+    """Refuse, before any work, an output path that would replace data: the one rule of
+    every writer (calibrate, reduce, error-model, ...).
+
+    An output is refused when, symbolic links resolved, it is one of ``inputs``; is a run
+    directory or one of its own files (:data:`OWN_FILES`, hidden names, anything under
+    them: ``exposed.zarr/dn/c.0.0.0``); or lies in a run directory (:func:`run_dir_of`: the
+    innermost directory above it that is one: :func:`is_run_dir`) that is not one of the
+    writer's ``datasets``. A derived output (``cal.json``, ``angles.csv``) may go into the
+    writer's own dataset only, whose lock the writer holds while it writes.
+
+    Parameters
+    ----------
+    outputs : every file the writer will write
+    option : the option that named them, for the message
+    datasets : the run directories the writer's outputs are made from
+    inputs : (path, what it is) of every other file the writer reads, e.g.
+        ``(cal, "the calibration it reads")``
+
+    Raises
+    ------
+    DatasetError
+        One line naming ``option``, the path and why.
+    """
+    own = {Path(os.path.realpath(d)) for d in datasets}
+    read = [(Path(os.path.realpath(p)), what) for p, what in inputs]
+    for path in outputs:
+        target = Path(os.path.realpath(path))
+        for source, what in read:
+            if target == source:
+                raise DatasetError(f"{option}: {path} would replace {what}; write it "
+                                   "elsewhere")
+        root = run_dir_of(target)
+        if root is not None:
+            reason = _refusal(path, option, root, target, root in own)
+            if reason:
+                raise DatasetError(reason)
+
+
+@contextlib.contextmanager
+def output_locks(outputs: Iterable[PathLike], job: str) -> Iterator[None]:
+    """Hold a reader's lock on every run directory the outputs go into (a writer's own
+    dataset, :func:`guard_outputs`) while they are written, so that no render or expose
+    replaces the data they are made from meanwhile.
+
+    Raises
+    ------
+    DatasetError
+        A writer holds one of the directories (naming it).
+    """
+    roots = sorted({r for p in outputs if (r := run_dir_of(p)) is not None})
+    with contextlib.ExitStack() as stack:
+        for root in roots:
+            stack.enter_context(DirLock(root, job, exclusive=False))
+        yield

@@ -5,11 +5,14 @@ from __future__ import annotations
 import os
 import weakref
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
-import xarray as xr
-
+from sunstrip.datasets.files import DatasetError, one_line
 from sunstrip.datasets.models import IRRADIANCE_UNITS
 from sunstrip.datasets.run_dir import Dataset
+
+if TYPE_CHECKING:  # xarray (and pandas with it) loads with the first view, not with the
+    import xarray as xr  # jobs that only read their frames in pieces
 
 CHUNK_STRIPS = 1 << 16
 """Strips the jobs read at a time (a whole number of the store's chunks, at least one):
@@ -34,12 +37,17 @@ def to_xarray(ds: Dataset) -> xr.Dataset:
     pixel)`` from exposed.zarr as Dask arrays, one chunk per store chunk, when exposed.
     Attributes: the exposure record's, and the render's as ``render_*``.
     """
+    import xarray as xr
+
     m = ds.manifest
     frames = ds.frames()
     exposure = ds.exposure()
     coords = {"stage_angle_deg": ("frame", m.stage_angle_deg, {"units": "deg"}),
               "cross_angle_deg": ("frame", m.cross_angle_deg, {"units": "deg"})}
     view = exposure.to_xarray() if exposure is not None else xr.Dataset(coords=coords)
+    for name, (_, truth, _) in coords.items():
+        if exposure is not None and exposure.coordinates[name].tolist() != list(truth):
+            raise DatasetError(f"{exposure.path}/{name}: not the manifest's angles")
     for name, pixels in frames.items():
         view[name] = (("frame", "pixel"), pixels,
                       {"units": IRRADIANCE_UNITS, "long_name": "pixel-averaged spectral "
@@ -61,17 +69,31 @@ def open_dataset(path: str | os.PathLike[str]) -> xr.Dataset:
     being read) until the dataset is closed (``ds.close()``, or ``with open_dataset(DIR)
     as ds:``) or garbage-collected.
 
+    On read-only media the directory is read as anywhere else (a reader writes nothing).
+
     Raises
     ------
     DatasetError
-        Missing, malformed, damaged or of the old layout; or being written.
+        Missing, malformed, damaged or of the old layout; or being written; or a file
+        that cannot be read (never a bare OSError).
     """
-    ds = Dataset.open(path, job="open_dataset")
+    try:
+        ds = Dataset.open(path, job="open_dataset")
+    except OSError as exc:
+        raise DatasetError(_os_error(path, exc)) from exc
     try:
         view = to_xarray(ds)
+    except OSError as exc:
+        ds.close()
+        raise DatasetError(_os_error(path, exc)) from exc
     except BaseException:
         ds.close()
         raise
     view.set_close(ds.close)
     weakref.finalize(view, ds.lock.release)
     return view
+
+
+def _os_error(path, exc: OSError) -> str:
+    """An OSError as one line naming the file."""
+    return f"{exc.filename or path}: {one_line(exc.strerror or exc)}"

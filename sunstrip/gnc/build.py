@@ -75,6 +75,11 @@ def pooled_sigma(ss: np.ndarray, dof: np.ndarray) -> float:
     return float(np.sqrt(np.sum(ss) / d)) if d > 0 else float("nan")
 
 
+#: The most sigma bins an axis may have (a bin holds nodes; more bins than this is no
+#: model, and their tables would fill the memory: ``--sigma-bin-deg 1e-9``).
+MAX_SIGMA_BINS = 100_000
+
+
 def sigma_edges(angle_deg: np.ndarray, classes: np.ndarray, width_deg: float) -> np.ndarray:
     """Bin edges over a row of nodes: a break wherever the node's class changes, then
     bins of about ``width_deg`` inside each run.
@@ -86,14 +91,22 @@ def sigma_edges(angle_deg: np.ndarray, classes: np.ndarray, width_deg: float) ->
     width_deg : the bins' target width
     """
     a = np.asarray(angle_deg, np.float64)
+    if len(a) < 2:
+        raise ValueError(f"{len(a)} node angle(s) of the axis: the sigma bins need at "
+                         "least 2 (a sweep of more stage angles)")
     step = np.diff(a)
     lo, hi = a[0] - step[0] / 2, a[-1] + step[-1] / 2
     change = np.flatnonzero(np.diff(classes) != 0)
     breaks = [lo, *((a[change] + a[change + 1]) / 2), hi]
+    parts = [max(1, round((right - left) / width_deg))
+             for left, right in itertools.pairwise(breaks)]
+    if sum(parts) > MAX_SIGMA_BINS:  # counted before anything is allocated
+        raise ValueError(f"--sigma-bin-deg: {width_deg:g} deg makes {sum(parts):.3g} sigma "
+                         f"bins over {hi - lo:.4g} deg (at most {MAX_SIGMA_BINS}); give "
+                         f"at least {(hi - lo) / MAX_SIGMA_BINS:.3g} deg")
     edges = [lo]
-    for left, right in itertools.pairwise(breaks):
-        parts = max(1, round((right - left) / width_deg))
-        edges += list(np.linspace(left, right, parts + 1)[1:])
+    for (left, right), n in zip(itertools.pairwise(breaks), parts, strict=True):
+        edges += list(np.linspace(left, right, n + 1)[1:])
     return np.asarray(edges)
 
 

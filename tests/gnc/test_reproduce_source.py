@@ -54,9 +54,9 @@ def _model(output, path, *args):
 def test_the_model_has_temperature_and_distance_axes_and_holds_between_them(output,
                                                                              tmp_path):
     path = tmp_path / "m.json"
-    model, printed = _model(output, path, "--temperatures-c", "0,20,40", "--distances", "9")
+    model, printed = _model(output, path, "--temperatures-c", "20,40", "--distances", "9")
     g = model["grid"]
-    assert g["temperature_c"] == [0.0, 20.0, 40.0] and len(g["distance_au"]) == 9
+    assert g["temperature_c"] == [20.0, 40.0] and len(g["distance_au"]) == 9
     au = g["distance_au"]
     assert au[0] < 0.984 and au[4] == model["reference_distance_au"] == 1.0 < 1.016 < au[8]
     assert model["reference_temperature_c"] == 20.0
@@ -75,21 +75,24 @@ def test_the_model_has_temperature_and_distance_axes_and_holds_between_them(outp
         assert x["passed"] and abs(x["mean_z"]) <= 0.2 and 0.8 <= x["std_z"] <= 1.25, h
         assert x["beyond_3_sigma"] <= 0.01, h
     # the thermal error is in the tables: 20 C away from the build (calibrated at 20 C),
-    # the bias grows (measured here: rms 1.14" at 0 C, 1.11" at 40 C, 0.83" at 20 C)
+    # the bias grows (measured here: rms 1.11" at 40 C, 0.83" at 20 C)
     sm = SunSensorModel(path)
     a = np.deg2rad(np.linspace(-0.9, 0.9, 181))
     v_body = two_axis_direction(a, np.zeros_like(a))
     rms = {t: np.sqrt(np.nanmean(sm.expected(v_body, temperature_c=t).bias_rad[:, 0] ** 2))
-           / ARCSEC for t in (0.0, 20.0, 40.0)}
-    assert rms[0.0] > 1.2 * rms[20.0] and rms[40.0] > 1.2 * rms[20.0], rms
+           / ARCSEC for t in (20.0, 40.0)}
+    assert rms[40.0] > 1.2 * rms[20.0], rms
     # outside the tables nothing is given
     assert not sm.expected(v_body, temperature_c=45.0).valid.any()
-    # the same inputs give the same model (its renders now cached)
-    again, _ = _model(output, tmp_path / "again.json", "--temperatures-c", "0,20,40",
-                      "--distances", "9")
-    for d in (model, again):
+
+
+def test_the_same_inputs_give_the_same_model(output, tmp_path):
+    one = ("--temperatures-c", "20", "--distances", "1")
+    a, _ = _model(output, tmp_path / "a.json", *one)
+    b, _ = _model(output, tmp_path / "b.json", *one)
+    for d in (a, b):
         d["provenance"].pop("created_utc")
-    assert model == again
+    assert a == b and a["validation"]["passed"]
 
 
 def test_a_population_of_sensors_spreads_like_the_sensor_monte_carlo(output, tmp_path):

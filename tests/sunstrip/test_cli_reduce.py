@@ -108,7 +108,7 @@ def _small_well(tmp_path):
     (["calibrate", "{run}", "--out", "{tmp}/c.json", "--estimator", "magic"], "--estimator"),
     (["calibrate", "{run}", "--out", "{tmp}/c.json", "--kind", "cubic"], "--kind"),
     (["calibrate", "{run}", "--out", "{tmp}/c.json", "--threshold-fraction", "2"],
-     "threshold_fraction"),
+     "--threshold-fraction"),
     (["reduce", "{run}", "--out", "{tmp}/a.csv", "--cal", "{tmp}/none.json"], "none.json"),
     (["reduce", "{run}", "--out", "{tmp}/a.csv", "--cal", "{tmp}/bad.json"], "bad.json"),
     (["reduce", "{tmp}/nothing", "--out", "{tmp}/a.csv"], "manifest.json"),

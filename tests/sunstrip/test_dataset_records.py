@@ -182,9 +182,9 @@ CAL_DAMAGE = [
     ('{"format": "sunstrip.calibration/1", "kind": "spline"}', "format"),
     (_damaged(tables={}), "tables: need 'whole'"),
     (_damaged(tables__whole__values_rad=[0.1]), "tables.whole: values_rad: expected"),
-    (_damaged(tables__whole__knots_px="ab"), "tables.whole: knots_px"),
+    (_damaged(tables__whole__knots_px="ab"), "tables.whole.knots_px"),
     (_damaged(reduction__estimator={"name": "magic"}), "estimator: 'magic'"),
-    (_damaged(reduction={}), "estimator: missing"),
+    (_damaged(reduction={}), "reduction.estimator: required key is missing"),
     (_damaged(n_pixels="150"), "n_pixels"),
 ]
 
