@@ -553,7 +553,7 @@ def error_model(
         help="a reproduce output: the temperature nodes, e.g. -20,0,20,40,60 (the "
         "default)")] = None,
     distances: Annotated[int | None, typer.Option(
-        help="a reproduce output: solar distance nodes, perihelion to aphelion (9)")] = None,
+        help="a reproduce output: solar distance nodes, perihelion to aphelion (13)")] = None,
     nodes: Annotated[int | None, typer.Option(
         help="a reproduce output: angles of each node sweep (601: 14.4\" apart)")] = None,
 ):

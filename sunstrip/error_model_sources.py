@@ -43,10 +43,12 @@ from sunstrip.reduce_job import (
 #: Noise seeds of a one-sensor reproduce model's exposures: its calibration sweep, and
 #: the root of its test sweeps' (each sweep its own, derived from it).
 CAL_SEED, TEST_SEED = 1, 2
-#: The reproduce grid's solar distances: this many, evenly from perihelion to aphelion
-#: (the residual changes non-monotonically with the disc's size: 3 nodes interpolate
-#: it to 0.3" rms, 9 to 0.04", a tenth of sigma; measured, docs/gnc.md).
-DISTANCES = 9
+#: The reproduce grid's solar distances: this many, evenly from perihelion to aphelion.
+#: The residual changes non-monotonically with the disc's size; interpolated linearly
+#: between 3 nodes it misses by 0.31" rms, between 9 by 0.030-0.040", between 13 by
+#: 0.027-0.029" (about the measurement's own floor), under a tenth of sigma (0.039")
+#: everywhere (measured, docs/gnc.md).
+DISTANCES = 13
 #: Its node sweep's angles over the flight test sweep's range (14.4": a quarter pixel).
 NODES = 601
 

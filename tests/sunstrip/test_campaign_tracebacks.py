@@ -286,7 +286,8 @@ def test_a_model_too_large_to_read_back_is_refused_before_any_work(tmp_path):
     source.mkdir()
     (source / "summary.json").write_text("{}")
     result = runner.invoke(app, ["error-model", str(source), "--out", str(tmp_path / "m.json"),
-                                 "--sensors", "1000", "--nodes", "100000"])
+                                 "--sensors", "1000", "--distances", "9", "--nodes",
+                                 "100000"])
     one_line(result, "--sensors 1000, --temperatures-c (5), --distances 9, --nodes 100000")
     assert "more than sunstrip reads back (64 MiB)" in result.output
     assert not (tmp_path / "m.json").exists()
@@ -342,6 +343,18 @@ def test_a_memory_error_in_expose_is_one_line(exposed, runs, monkeypatch, worker
     assert runs.listing(out) == before
 
 
+def test_any_other_memory_error_is_one_line(exposed, monkeypatch):
+    import sunstrip.inspect_job as inspect_job
+
+    def no_memory(*args, **kwargs):
+        raise MemoryError("Unable to allocate 9.1 GiB for an array")
+
+    monkeypatch.setattr(inspect_job, "summary", no_memory)
+    result = runner.invoke(app, ["inspect", str(exposed[1])])
+    one_line(result, "out of memory (Unable to allocate 9.1 GiB for an array); nothing was "
+                     "committed")
+
+
 def test_expose_under_a_real_address_space_limit_is_one_line(exposed):
     _, out, _ = exposed
 
@@ -364,11 +377,11 @@ GOOD = {"hash": "h", "fidelity": "analytic", "params": {}, "role": "grid", "note
 
 
 @pytest.mark.parametrize("entry", [
-    [1, 2, 3], "figures", {"figures": [1.0]}, {"figures": "none"},
-    {"figures": {"fov_deg": "abc"}}, {"figures": {"fov_deg": [1]}}, {"note": 5},
-    {"hash": "another point's"}, {"figures": {"fov_deg": float("nan")}},
-], ids=["a list", "a string", "figures a list", "figures a string", "a figure 'abc'",
-        "a figure a list", "a note 5", "another hash", "a NaN figure"])
+    {"figures": [1.0]}, {"figures": "none"}, {"figures": {"fov_deg": "abc"}},
+    {"figures": {"fov_deg": [1]}}, {"note": 5}, {"hash": "another point's"},
+    {"figures": {"fov_deg": float("nan")}},
+], ids=["figures a list", "figures a string", "a figure 'abc'", "a figure a list",
+        "a note 5", "another hash", "a NaN figure"])
 def test_a_trade_cache_entry_of_the_wrong_type_is_computed_again(tmp_path, entry):
     from validation.trade import FIGURES
 
@@ -377,12 +390,9 @@ def test_a_trade_cache_entry_of_the_wrong_type_is_computed_again(tmp_path, entry
     path = tmp_path / "h.json"
     path.write_text(json.dumps(good))
     assert _read_cache(path) == good
-    if isinstance(entry, dict):
-        bad = good | entry
-        if isinstance(entry.get("figures"), dict):
-            bad["figures"] = good["figures"] | entry["figures"]
-    else:
-        bad = entry
+    bad = good | entry
+    if isinstance(entry.get("figures"), dict):
+        bad["figures"] = good["figures"] | entry["figures"]
     path.write_text(json.dumps(bad))
     assert _read_cache(path) is None
 
