@@ -31,11 +31,11 @@ from sunstrip.datasets import (
 from sunstrip.datasets.files import MAX_JSON_BYTES, json_text
 from sunstrip.error_model_reproduce import GridSpec, reproduce_sweeps
 from sunstrip.error_model_sources import Sweeps, dataset_sweeps
-from sunstrip.gnc.bias import VARIANTS, BiasVariant
+from sunstrip.gnc.bias import VARIANTS, BiasVariant, Unresolved
 from sunstrip.gnc.build import make_axis, sigma_edges
 from sunstrip.gnc.fortytwo import DTSIM_S, fss_block
 from sunstrip.gnc.holdout import CRITERIA, HeldOut, score, shortfall
-from sunstrip.gnc.model import FORMAT, FRAME_NOTE, load_model, parse_model
+from sunstrip.gnc.model import FORMAT, FRAME_NOTE, ErrorModel, load_model, parse_model
 from sunstrip.gnc.sensor import SunSensorModel, check_rotation, dcm_from_euler
 
 FORMATS = ("json", "42")
@@ -99,13 +99,14 @@ class ModelOptions:
 
 
 def assemble(sw: Sweeps, options: ModelOptions, variant: BiasVariant = VARIANTS[0],
-             validation: dict | None = None) -> dict:
-    """The model's JSON dict from a source's sweeps (validated).
+             validation: dict | None = None) -> ErrorModel:
+    """The model of a source's sweeps (validated).
 
     Raises
     ------
     DatasetError
-        An axis without valid nodes; ValueError: the nodes do not resolve ``variant``.
+        An axis without valid nodes; :class:`~sunstrip.gnc.bias.Unresolved`: the nodes
+        do not resolve ``variant``.
     """
     axes = {}
     for name in sw.err:
@@ -115,9 +116,9 @@ def assemble(sw: Sweeps, options: ModelOptions, variant: BiasVariant = VARIANTS[
                                    sigma_bin_deg=options.sigma_bin_deg,
                                    quantisation_arcsec=options.quantisation_arcsec,
                                    variant=variant, pixels_per_tan=sw.pixels_per_tan)
+        except Unresolved:
+            raise
         except ValueError as exc:
-            if "do not resolve" in str(exc):
-                raise
             raise DatasetError(f"{sw.provenance['path']}: {exc}") from exc
     cross = None
     if len(axes) == 1:
@@ -154,7 +155,7 @@ def assemble(sw: Sweeps, options: ModelOptions, variant: BiasVariant = VARIANTS[
             "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")},
         "validation": validation,
         "notes": _notes(sw, options, cross)}
-    return parse_model(model, "model").to_dict()
+    return parse_model(model, "model")
 
 
 def _notes(sw: Sweeps, options: ModelOptions, cross) -> list[str]:
@@ -183,8 +184,7 @@ def _notes(sw: Sweeps, options: ModelOptions, cross) -> list[str]:
 
 
 def node_spacing_deg(sw: Sweeps, axis: str) -> float:
-    """The largest step between adjacent nodes of the axis's own angle (valid at the
-    reference row of the first sensor)."""
+    """The largest step between adjacent nodes of the axis's own angle."""
     own = sw.angle_x_deg if axis == "x" else sw.angle_y_deg
     if len(own) < 2:
         return 0.0
@@ -210,8 +210,8 @@ def _variant_scores(train: Sweeps, options: ModelOptions, choose_on: list[HeldOu
     rows = []
     for variant in VARIANTS:
         try:
-            sm = SunSensorModel(parse_model(assemble(train, options, variant)))
-        except ValueError:
+            sm = SunSensorModel(assemble(train, options, variant))
+        except Unresolved:
             rows.append((variant, float("inf"), None))
             continue
         axes = score(sm, choose_on)
@@ -244,7 +244,7 @@ def validate(sw: Sweeps, options: ModelOptions) -> tuple[BiasVariant, dict]:
         chosen = VARIANTS[0]
     else:
         chosen = next(r[0] for r in rows if r[1] <= best * 1.02)
-    sm = SunSensorModel(parse_model(assemble(train, options, chosen)))
+    sm = SunSensorModel(assemble(train, options, chosen))
     axes = score(sm, [h.select(1) for h in held])
     each = [{"label": h.label, "axes": score(sm, [h.select(1)])} for h in held]
     spacing = max(node_spacing_deg(train, a) for a in sw.err)
@@ -387,7 +387,7 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
     if src.is_file():
         if fmt != "42" or cal_paths:
             raise DatasetError(f"{src}: a model file; convert it with --format 42 alone")
-        model = load_model(src).to_dict()
+        parsed = load_model(src)
     else:
         if reproduce:
             spec = dataclasses.replace(grid or GridSpec(), sensors=options.sensors,
@@ -404,7 +404,8 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
         variant, record = validate(sw, options)
         if not record["passed"] and not options.force:
             raise DatasetError(refusal(record))
-        model = assemble(sw, options, variant, record)
+        parsed = assemble(sw, options, variant, record)
+    model = parsed.to_dict()
     notes = []
     with output_locks(model_outputs(out, fmt), "error-model"):  # into its source: held
         if fmt == "json":
@@ -415,7 +416,7 @@ def run_error_model(src: Path, cal_paths: list[Path], out: Path, *, fmt: str = "
                                    "give fewer sensors, temperatures, distances or nodes")
             atomic_write_bytes(out, text.encode("ascii"))
         else:
-            text, notes = fss_block(parse_model(model), dtsim_s=dtsim_s)
+            text, notes = fss_block(parsed, dtsim_s=dtsim_s)
             atomic_write_bytes(out, text.encode("ascii"))
             atomic_write_bytes(out.with_suffix(".notes.txt"),
                                ("".join(f"- {n}\n" for n in notes)).encode())

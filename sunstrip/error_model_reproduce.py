@@ -22,6 +22,7 @@ with reproduce's preset estimator.
 
 from __future__ import annotations
 
+import datetime
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,8 +86,6 @@ def distance_nodes(n: int) -> np.ndarray:
     """n solar distances (AU) from perihelion to aphelion, symmetric about 1 AU."""
     if n == 1:
         return np.array([1.0])
-    import datetime
-
     au = [sun.distance_au_on(datetime.date.fromisoformat(day)) for _, day in SOLAR_DATES]
     half = max(1 - min(au), max(au) - 1)
     return 1 + np.linspace(-half, half, n)

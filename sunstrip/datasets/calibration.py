@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from centroid.calibration import FORMAT as TABLE_FORMAT
 from centroid.reduction import FIELDS, FORMAT, REGIMES
+from centroid.registry import EstimatorSpec
 from scenes.load import _one_line
 from sunstrip.datasets.files import DatasetError
 
@@ -90,10 +91,10 @@ class EstimatorRecord(_Open):
     name: str
     threshold_fraction: Finite | None = None
     threshold: Finite | None = None
-    half_width_px: Finite = 20.0
-    fit_fraction: Finite = 0.5
+    half_width_px: Finite = EstimatorSpec.half_width_px
+    fit_fraction: Finite = EstimatorSpec.fit_fraction
     gain_e_per_dn: Finite | None = None
-    noise_floor_dn: Finite = 0.0
+    noise_floor_dn: Finite = EstimatorSpec.noise_floor_dn
 
 
 class ReductionRecord(_Record):

@@ -31,13 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-#: Interpolations of the rest between nodes.
-INTERPOLATIONS = ("linear", "cubic")
 #: A harmonic design whose condition number exceeds this is not resolved by the nodes:
 #: its coefficients would be the noise's (aliasing), not the sensor's.
 MAX_CONDITION = 1e3
 #: Node classes (as :func:`sunstrip.gnc.build.node_classes`): invalid, whole, truncated.
 INVALID, WHOLE = 0, 1
+
+
+class Unresolved(ValueError):
+    """The nodes do not resolve a variant's harmonics (too few, or commensurate with the
+    pixel): the variant is not offered."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.estimators import TRUNCATED
-from sunstrip.gnc.bias import TABLE, BiasVariant, fit_harmonics, knots_deg
+from sunstrip.gnc.bias import TABLE, BiasVariant, Unresolved, fit_harmonics, knots_deg
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,8 @@ def make_axis(err_arcsec: np.ndarray, flags: np.ndarray, angle_x_deg: np.ndarray
     Raises
     ------
     ValueError
-        No node gave an angle, or the nodes do not resolve ``variant``'s harmonics.
+        No node gave an angle; :class:`~sunstrip.gnc.bias.Unresolved`: the nodes do not
+        resolve ``variant``'s harmonics.
 
     Notes
     -----
@@ -227,7 +228,7 @@ def make_axis(err_arcsec: np.ndarray, flags: np.ndarray, angle_x_deg: np.ndarray
     if variant.harmonics:
         coef = harmonic_coefficients(table, own, axis, variant, pixels_per_tan, knots)
         if coef is None:
-            raise ValueError(f"axis {axis}: the nodes do not resolve {variant.name}")
+            raise Unresolved(f"axis {axis}: the nodes do not resolve {variant.name}")
     return {"bias_arcsec": _json(table.bias_arcsec), "flags": _json(table.flags),
             "bias_model": {"interpolation": variant.interpolation,
                            "harmonics": variant.harmonics,

@@ -81,7 +81,7 @@ class AxisTable:
                 h = harmonic_part(self.own_deg, self.pixels_per_tan, self.knots,
                                   self.coef[index])
                 rest[index] -= np.where(classes[index] == 1, h, 0.0)
-        self.poly = np.full((*bias.shape, 4), np.nan)[..., :-1, :]
+        self.poly = np.full((*bias.shape[:-1], bias.shape[-1] - 1, 4), np.nan)
         for index in np.ndindex(*bias.shape[:-1]):
             self.poly[index] = cubic_coefficients(self.own_deg, rest[index], classes[index],
                                                   b.interpolation)
