@@ -73,7 +73,9 @@ def test_reduce_refuses_a_calibration_of_another_design(made, tmp_path, design):
     out = tmp_path / "a.csv"
     line = _one_line(_run("reduce", made / "d", "--cal", cal, "--out", out),
                      "--cal", str(cal), field, theirs, ours, "--force")
-    assert line.index(theirs) < line.index(ours)   # the calibration's value, then the data's
+    # the calibration's value, then the data's (matched as phrases: a path may hold digits)
+    assert f"calibration's {field} is {theirs}," in line
+    assert line.rstrip().split(": another design")[0].endswith(f" {ours}")
     assert not out.exists()
     _ok("reduce", made / "d", "--cal", cal, "--out", out, "--force")
     assert out.exists()
