@@ -80,7 +80,7 @@ def figure(rows: dict):
     """Two panels: per-pixel error and centroid error against rays per frame."""
     from matplotlib.figure import Figure
 
-    from validation.plots import style_axes
+    from report.plots import style_axes
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     axes = fig.subplots(1, 2)
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
     parser.add_argument("--out", type=Path, default=Path("docs/render_convergence.png"))
     args = parser.parse_args(argv)
-    from validation.plots import save_figure
+    from report.plots import save_figure
 
     rows = ladder(args.quick)
     save_figure(figure(rows), args.out)

@@ -5,11 +5,11 @@ angles from -1 to 1 deg; exposed; calibrated), then times, each in a fresh proce
 commands a user runs on it:
 
 * ``sunstrip --version`` (the baseline: the interpreter, the CLI and its option parser);
-* ``sunstrip inspect DIR`` (the summary and two figures);
+* ``sunstrip inspect DIR`` (the summary; figures only with ``--figures``);
 * ``sunstrip reduce DIR --cal cal.json --out x.csv``;
 * ``sunstrip calibrate DIR --out c.json``;
-* and, for information (not held to the limit), ``inspect`` with ``validation.plots``
-  replaced by no-ops: what inspect costs without its figures (and matplotlib).
+* and, for information (not held to the limit), ``inspect --figures``: the summary and
+  its two figures (matplotlib).
 
 The commands alternate (the order rotated in each round, ``--repeats`` rounds), so that a
 load from other jobs falls on all of them alike; each command's median is printed beside
@@ -47,18 +47,12 @@ LIMIT = 3.0
 """A small command may take this many times ``--version``'s wall time."""
 #: The CLI as its console script runs it, in this interpreter (so -X importtime works).
 ENTRY = "import sys; from sunstrip.cli import main; sys.argv[0] = 'sunstrip'; main()"
-#: The same with validation.plots replaced by no-ops: inspect less its figures (and
-#: matplotlib), to show what the figures cost; not held to the limit.
-NO_FIGURES = ("import sys, types; plots = types.ModuleType('validation.plots'); "
-              "plots.__dict__.update(dict.fromkeys(('coupling_figure', 'exposed_figure', "
-              "'ptc_figure', 'save_figure', 'strips_figure'), lambda *a, **k: None)); "
-              "sys.modules['validation.plots'] = plots; " + ENTRY)
 COMMANDS = {
     "--version": (ENTRY, ["--version"]),
     "inspect": (ENTRY, ["inspect", "d"]),
     "reduce": (ENTRY, ["reduce", "d", "--cal", "cal.json", "--out", "x.csv"]),
     "calibrate": (ENTRY, ["calibrate", "d", "--out", "c.json"]),
-    "inspect, no figures": (NO_FIGURES, ["inspect", "d"]),
+    "inspect --figures": (ENTRY, ["inspect", "d", "--figures"]),
 }
 HELD = ("inspect", "reduce", "calibrate")
 """The commands held to :data:`LIMIT`."""
@@ -73,6 +67,8 @@ def _env(tree: Path) -> dict[str, str]:
 def _run(tree: Path, command: tuple[str, list[str]], cwd: Path, *extra: str
          ) -> subprocess.CompletedProcess:
     entry, args = command
+    if "--figures" in args and "--figures" not in (tree / "sunstrip" / "cli.py").read_text():
+        args = [a for a in args if a != "--figures"]  # an older tree drew them always
     done = subprocess.run([sys.executable, *extra, "-c", entry, *args], cwd=cwd,
                           env=_env(tree), capture_output=True, text=True)
     if done.returncode:

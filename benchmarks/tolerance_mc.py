@@ -4,7 +4,9 @@ Each run starts from an empty cache (every instrument rendered and scored). The 
 baseline (in this process) runs first, in the same invocation as the 2-worker run (a
 fresh local Dask cluster of worker processes, one thread each; its start-up and each
 worker's Mitsuba start are inside the timed run, the cluster's start is also shown
-apart). Results of the two must be bit-identical. ``--population N`` then runs N
+apart), and beside it the same 2-worker run on a cluster with Dask's own worker settings
+(the baseline of ``sunstrip.trade_job.local_worker_config``). Results must be
+bit-identical. ``--population N`` then runs N
 instruments at the quick size (serially) and prints the percentiles and variance shares.
 
 Usage: python benchmarks/tolerance_mc.py [--instruments 3] [--population 20]
@@ -35,12 +37,13 @@ SIZES = tuple((sz.name, *sz.tolerance_counts, sz.sweep_realizations) for sz in (
 ARRAYS = ("max_error_arcsec", "three_sigma_arcsec", "max_error_untruncated_arcsec")
 
 
-def timed(cache: Path, size, instruments: int, workers: int) -> dict:
+def timed(cache: Path, size, instruments: int, workers: int,
+          scheduler: str | None = None) -> dict:
     _, cal, test, real = size
     t0 = time.perf_counter()
     mc = run_tolerance_monte_carlo(load_scene("feng1987_mono"), cache, instruments=instruments,
                                    cal_count=cal, test_count=test, realizations=real,
-                                   workers=workers)
+                                   workers=workers, scheduler=scheduler)
     wall = time.perf_counter() - t0
     meta = [read_json(p)["meta"] for p in (cache / RESULTS).glob("*.json")]
     return {"wall_s": wall, "per_instrument_s": wall / instruments, "mc": mc,
@@ -56,23 +59,46 @@ def cluster_start_s() -> float:
         return time.perf_counter() - t0
 
 
+def dask_defaults(cache: Path, size, instruments: int) -> dict:
+    """The 2-worker run on a local cluster with Dask's own worker settings (its nanny's
+    ``MALLOC_TRIM_THRESHOLD_``, its profiler): the baseline of
+    :func:`sunstrip.trade_job.local_worker_config`. Its start is inside the timed run, as
+    the project's cluster's is."""
+    import logging
+
+    from distributed import LocalCluster
+
+    from sunstrip.trade_job import THREAD_ENV
+
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.CRITICAL,
+                      env=THREAD_ENV) as cluster:
+        res = timed(cache, size, instruments, 2, scheduler=cluster.scheduler_address)
+    wall = time.perf_counter() - t0
+    return res | {"wall_s": wall, "per_instrument_s": wall / instruments}
+
+
 def timings(tmp: Path, instruments: int) -> None:
     print(f"cluster start (2 workers, nothing run): {cluster_start_s():.1f} s")
-    print("| size | instruments | serial: s / instrument | 2 workers: s / instrument | "
-          "speed-up | serial render / score (s, mean) | 2 workers render / score | "
-          "identical |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| size | instruments | serial: s / instrument | 2 workers, Dask's defaults | "
+          "2 workers | speed-up (Dask's defaults) | serial render / score (s, mean) | "
+          "2 workers render / score (Dask's defaults) | identical |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for size in SIZES:
         one = timed(tmp / f"{size[0]}-w1", size, instruments, 1)
+        base = dask_defaults(tmp / f"{size[0]}-w2d", size, 2 * instruments)
         two = timed(tmp / f"{size[0]}-w2", size, 2 * instruments, 2)
-        same = all(np.array_equal(getattr(one["mc"], k), getattr(two["mc"], k)[:instruments])
-                   for k in ARRAYS)
+        same = all(np.array_equal(getattr(one["mc"], k), getattr(r["mc"], k)[:instruments])
+                   for k in ARRAYS for r in (two, base))
         print(f"| {size[0]} ({size[1]} / {size[2]} angles, {size[3]} realizations) | "
               f"{instruments} / {2 * instruments} | {one['per_instrument_s']:.2f} | "
-              f"{two['per_instrument_s']:.2f} | "
-              f"{one['per_instrument_s'] / two['per_instrument_s']:.2f}x | "
+              f"{base['per_instrument_s']:.2f} | {two['per_instrument_s']:.2f} | "
+              f"{one['per_instrument_s'] / two['per_instrument_s']:.2f}x "
+              f"({one['per_instrument_s'] / base['per_instrument_s']:.2f}x) | "
               f"{one['render_s']:.2f} / {one['score_s']:.2f} | "
-              f"{two['render_s']:.2f} / {two['score_s']:.2f} | {same} |")
+              f"{two['render_s']:.2f} / {two['score_s']:.2f} "
+              f"({base['render_s']:.2f} / {base['score_s']:.2f}) | {same} |")
 
 
 def population(tmp: Path, n: int) -> None:

@@ -105,6 +105,7 @@ INTERRUPTED = {
     "render": "finished batches are kept; the same command resumes from them",
     "expose": "nothing was committed; the previous exposure, if any, is intact",
     "trade": "finished points are cached; the same command computes only the others",
+    "optimize": "finished trials are in OUT/study.db; the same command resumes the study",
     "reproduce": "finished renders are cached; the same command reuses them",
 }
 
@@ -203,7 +204,27 @@ def _guarded(fn):
         except MemoryError as exc:
             _fail(f"out of memory ({exc or 'MemoryError'}); nothing was committed: ask for "
                   "less (fewer angles, pixels, realizations or bins)", exc=exc)
+        except Exception as exc:
+            interrupt = _interrupt_behind(exc)
+            if interrupt is None:
+                raise  # a bug: its traceback is the report
+            left = INTERRUPTED.get(fn.__name__, "nothing was committed")
+            if isinstance(interrupt, Terminated):
+                _fail(f"terminated (SIGTERM); {left}", 143, exc)
+            _fail(f"interrupted; {left}", 130, exc)
     return wrapper
+
+
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM an exception was raised while handling, if any: an
+    extension's import (Dr.Jit's) turns an interrupt into an ImportError."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def parse_angles(text: str) -> tuple[float, float, int]:
@@ -334,17 +355,21 @@ def inspect(
     ptc: Annotated[bool, typer.Option(
         "--ptc", help="draw the photon transfer curve of the dataset's detector")] = False,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="directory for the figures (default: the run directory)")] = None,
+        "--out", help="directory for the figures (implies --figures; default: the run "
+                      "directory)")] = None,
+    figures: Annotated[bool, typer.Option(
+        "--figures", help="draw strips.png (and exposed.png once exposed)")] = False,
 ):
-    """Summarise a run directory; draw strips.png (and exposed.png, ptc.png)."""
+    """Summarise a run directory; with --figures draw strips.png and exposed.png."""
     from sunstrip.inspect_job import photon_transfer_check, summary
 
-    title, rows, written = summary(run_dir, out)
+    title, rows, written = summary(run_dir, out, figures=figures or out is not None)
     table = Table(title=f"{run_dir}  ({title})", show_header=False)
     for k, v in rows:
         table.add_row(k, v)
     out_console.print(table)
-    out_console.print(f"wrote {', '.join(map(str, written))}")
+    if written:
+        out_console.print(f"wrote {', '.join(map(str, written))}")
     if not ptc:
         return
     check = photon_transfer_check(run_dir, out)
@@ -664,10 +689,12 @@ def reproduce(
 ):
     """The paper's experiment and the validation cases: OUT/report.md, .html, summary.json."""
     from scenes.load import load_scene
+    from sunstrip.datasets import guard_output_dir
     from sunstrip.reproduce_job import run_reproduce
 
     _check_workers(workers, scheduler)
     load_scene(preset)  # a bad preset fails here, before the progress bar
+    guard_output_dir(out, "reproduce")
     # a log (not a terminal) gets a line per step and one at least every 30 s
     with _progress() if console.is_terminal else PlainProgress(console) as bar:
         task = bar.add_task("reproduce", total=None)
@@ -678,7 +705,7 @@ def reproduce(
         summary = run_reproduce(preset, out, quick=quick, workers=workers,
                                 scheduler=scheduler, progress=progress)
         bar.update(task, description="reproduce: done")
-    from validation.narrative import tally_text
+    from report.narrative import tally_text
 
     # within, better than or missing the paper's figures; "fitted": chosen from them
     tally = tally_text(summary["table"])
@@ -721,6 +748,25 @@ def coupling(
 
 @app.command()
 @_guarded
+def export(
+    run_dir: Annotated[Path, typer.Argument(help="an exposed run directory")],
+    fmt: Annotated[str, typer.Option("--format", help="netcdf (CF-1.10, netCDF4), fits, or "
+                                     "pyxel (a Pyxel detector YAML + photon frames)")],
+    out: Annotated[Path, typer.Option("--out", help="file (a directory for pyxel) to write; "
+                                      "it must not exist")],
+    seed: Annotated[int, typer.Option(help="pyxel: the seed of its noise models")] = 0,
+):
+    """Export RUN_DIR's exposure on its stage grid (channel, cross, stage): docs/datasets.md."""
+    from sunstrip.export.job import run_export
+
+    done = run_export(run_dir, fmt, out, seed=seed)
+    out_console.print(f"wrote {out} ({fmt}: dn {' x '.join(map(str, done['shape']))} "
+                      f"(channel, cross, stage, realization, pixel); "
+                      f"{len(done['files'])} {dict(fits='HDUs', pyxel='files').get(fmt, 'file')})")
+
+
+@app.command()
+@_guarded
 def trade(
     study: Annotated[Path, typer.Argument(help="study TOML file (base scene, [vary], ...: "
                                           "the format is docs/trades.md)")],
@@ -736,6 +782,7 @@ def trade(
     """A trade study: every point's figures, OUT/results.csv (.parquet) and OUT/report.md."""
     import time
 
+    from sunstrip.datasets import guard_output_dir
     from sunstrip.trade_job import ClusterError, run_trade
     from validation.trade_schema import plan_study
 
@@ -745,6 +792,7 @@ def trade(
         raise UsageError(f"--fidelity: {fidelity!r} is not analytic, render or both")
     _check_workers(workers, scheduler)
     plan = plan_study(study)  # a bad study fails here, with one line, before any work
+    guard_output_dir(out, "trade")
     n_points = (len(plan.points) + 1) * len(choices[fidelity])
     if n_points > LARGE_STUDY and not yes:
         raise UsageError(f"{study}: {n_points} points (about {n_points / 5 / workers / 3600:.1g}"
@@ -780,6 +828,53 @@ def trade(
                   f"undefined figures (see the report), {run.wall_s:.1f} s",)
     if run.failed:
         raise typer.Exit(1)
+
+
+@app.command()
+@_guarded
+def optimize(
+    study: Annotated[Path, typer.Argument(help="design-search TOML file (parameters, "
+                                          "objectives, constraints: docs/optimize.md)")],
+    out: Annotated[Path, typer.Option("--out", help="search directory to write (a rerun "
+                                      "resumes its study)")],
+    workers: Annotated[int, typer.Option(help="local Dask worker processes")] = 2,
+    scheduler: Annotated[str | None, typer.Option(
+        help="run on an existing Dask cluster, tcp://HOST:PORT")] = None,
+):
+    """A design search on Optuna: analytic trials, the best rendered, OUT/report.md."""
+    from sunstrip.optimize_job import run_optimize
+    from sunstrip.trade_job import ClusterError
+    from validation.optimize_schema import plan_optimize
+
+    _check_workers(workers, scheduler)
+    plan_optimize(study)  # a bad study fails here, with one line, before any work
+    with _progress() as bar:
+        task = bar.add_task(f"optimize {study.name}", total=None)
+
+        def start(total: int, finished: int) -> None:
+            bar.update(task, total=max(total, finished), completed=finished)
+
+        try:
+            run = run_optimize(study, out, workers=workers, scheduler=scheduler,
+                               on_start=start, on_trial=lambda _n, _s: bar.advance(task))
+        except ClusterError as exc:
+            raise UsageError(str(exc)) from exc
+    summary = run.summary
+    best = summary["best"]
+    console.print(f"wrote {out / 'report.md'}, trials.csv, trials.parquet: "
+                  f"{summary['trials']} trials ({len(run.computed)} computed now, "
+                  f"{summary['feasible_analytic']} feasible analytic), {summary['promoted']} "
+                  f"rendered ({summary['feasible_render']} feasible); "
+                  + (f"best design trial {best['trial']}: {out / 'best_design.toml'}"
+                     if best else "no render-verified design meets the constraints")
+                  + f", {run.wall_s:.1f} s")
+
+
+def command_signals() -> None:
+    """Ctrl-C raises KeyboardInterrupt again (Python's own handler), for the commands'
+    handling; SIGTERM keeps the caller's handler outside a command and is taken while
+    each command runs (:func:`_sigterm_as_interrupt`)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def main() -> None:  # pragma: no cover - entry point

@@ -22,13 +22,6 @@ from sunstrip.datasets import (
     guard_outputs,
 )
 from sunstrip.datasets.models import IRRADIANCE_UNITS
-from validation.plots import (
-    coupling_figure,
-    exposed_figure,
-    ptc_figure,
-    save_figure,
-    strips_figure,
-)
 from validation.profile import centroid_px
 
 _ANGLE_NAMES = {"x": "stage angle", "y": "cross angle"}
@@ -48,24 +41,26 @@ def _figures_dir(run_dir: Path, out: Path | None) -> Path:
     itself."""
     if out is None:
         return Path(run_dir)
-    guard_outputs([Path(out) / name for name in FIGURES], datasets=[run_dir])
+    guard_outputs([Path(out) / name for name in FIGURES], datasets=[run_dir],
+                  creates_dirs=True)
     Path(out).mkdir(parents=True, exist_ok=True)
     return Path(out)
 
 
-def summary(run_dir: Path, out: Path | None = None
+def summary(run_dir: Path, out: Path | None = None, *, figures: bool = True
             ) -> tuple[str, list[tuple[str, str]], list[Path]]:
     """The scene's name, the summary rows of a run directory and the figures written
-    into ``out`` (default: the run directory): ``strips.png``; ``exposed.png`` too once
-    exposed; ``strips_y.png`` and ``exposed_y.png`` for a two-axis head's y channel. A
-    two-axis grid is drawn as two slices: each channel against its own angle, the other
-    angle nearest to 0. Nothing else is written, so a read-only dataset can be inspected
-    into another directory."""
+    into ``out`` (default: the run directory) when ``figures``: ``strips.png``;
+    ``exposed.png`` too once exposed; ``strips_y.png`` and ``exposed_y.png`` for a
+    two-axis head's y channel. A two-axis grid is drawn as two slices: each channel
+    against its own angle, the other angle nearest to 0. Nothing else is written, so a
+    read-only dataset can be inspected into another directory."""
     with Dataset.open(run_dir, job="inspect") as ds:
-        return _summary(ds, _figures_dir(run_dir, out))
+        return _summary(ds, _figures_dir(run_dir, out) if figures else None)
 
 
-def _summary(ds: Dataset, run_dir: Path) -> tuple[str, list[tuple[str, str]], list[Path]]:
+def _summary(ds: Dataset, run_dir: Path | None
+             ) -> tuple[str, list[tuple[str, str]], list[Path]]:
     m = ds.manifest
     manifest, all_frames = m.to_dict(), ds.frames()
     frames = _finite(all_frames["irradiance"])
@@ -107,9 +102,14 @@ def _summary(ds: Dataset, run_dir: Path) -> tuple[str, list[tuple[str, str]], li
         for name, suffix, _, channel_angles, shown in channels:
             rows += _exposure_rows(exposure, run_dir, name, channel_angles, shown, det,
                                    len(channels) > 1, title=scene["name"])
-            written.append(run_dir / f"exposed{suffix}.png")
+            if run_dir is not None:
+                written.append(run_dir / f"exposed{suffix}.png")
         rows.append(("expose wall time", f"{info['wall_time_s']:.2f} s "
                                          f"({info['strips_per_s']:.3g} strips/s)"))
+    if run_dir is None:
+        return scene["name"], rows, written
+    from report.plots import save_figure, strips_figure  # matplotlib: figures only
+
     for name, suffix, channel_frames, channel_angles, shown in channels:
         label = f" ({name} channel)" if len(channels) > 1 else ""
         fig = strips_figure(channel_frames[shown], channel_angles[shown], units=IRRADIANCE_UNITS,
@@ -132,7 +132,7 @@ def _nearest_zero(other_angle_deg: np.ndarray) -> np.ndarray:
     return np.flatnonzero(other_angle_deg == nearest)
 
 
-def _exposure_rows(exposure, run_dir: Path, channel: str, angles, shown, det: dict,
+def _exposure_rows(exposure, run_dir: Path | None, channel: str, angles, shown, det: dict,
                    named: bool, *, title: str) -> list[tuple[str, str]]:
     suffix, label = ("_y" if channel == "y" else ""), (f" ({channel})" if named else "")
     r = exposure.record
@@ -144,10 +144,13 @@ def _exposure_rows(exposure, run_dir: Path, channel: str, angles, shown, det: di
         piece = exposure.read("flags" + suffix, f0, f1)
         flags0[f0:f1] = piece[:, 0]
         flagged += int(np.count_nonzero(piece))
-    save_figure(exposed_figure(first[shown], flags0[shown], angles[shown],
-                               angle_name=_ANGLE_NAMES[channel],
-                               title=f"{title}: exposed frames{label} (realization 0)"),
-                run_dir / f"exposed{suffix}.png")
+    if run_dir is not None:
+        from report.plots import exposed_figure, save_figure
+
+        save_figure(exposed_figure(first[shown], flags0[shown], angles[shown],
+                                   angle_name=_ANGLE_NAMES[channel],
+                                   title=f"{title}: exposed frames{label} (realization 0)"),
+                    run_dir / f"exposed{suffix}.png")
     return [
         (f"DN range{label}", f"{int(first.min())} .. {int(first.max())} ({det['adc_bits']}-bit "
                              f"ADC, bias {det['bias_dn']:g} DN, {det['gain_e_per_dn']:g} e-/DN)"),
@@ -185,6 +188,8 @@ def photon_transfer_check(run_dir: Path, out: Path | None = None) -> PtcCheck:
     conv = conversion(det, scene.ccd, scene.sun.wavelength_nm)
     dn, flags = flat_field_pairs(det, scene.ccd, scene.sun.wavelength_nm, conv)
     r = photon_transfer(dn, flags, det.bias_dn)
+    from report.plots import ptc_figure, save_figure
+
     figure = _figures_dir(run_dir, out) / "ptc.png"
     save_figure(ptc_figure(r.mean_dn, r.var_dn2, r.used, gain_e_per_dn=r.gain_e_per_dn,
                            read_noise_e=r.read_noise_e,
@@ -205,7 +210,7 @@ def coupling_check(run_dir: Path, out: Path | None = None
     """Worst cross-axis figures (arcsec) of a two-axis render over the grid and within
     :data:`CENTRAL_DEG`; writes ``coupling.json`` and ``coupling.png`` into ``out``
     (default: the run directory)."""
-    from validation.two_axis import coupling_study  # the coupling command alone needs it
+    from validation.two_axis import MIN_GRID, coupling_study  # the coupling command alone
 
     with Dataset.open(run_dir, job="coupling") as ds:
         manifest = ds.manifest.to_dict()
@@ -215,6 +220,10 @@ def coupling_check(run_dir: Path, out: Path | None = None
         frames = ds.frames()
     frames_x, frames_y = frames["irradiance"], frames["irradiance_y"]
     sweep = scene["sweep"]
+    if min(sweep["count"], sweep["cross_count"]) < MIN_GRID:
+        raise DatasetError(f"{run_dir}: a {sweep['count']} x {sweep['cross_count']} grid; the "
+                           f"coupling check needs at least {MIN_GRID} x {MIN_GRID} "
+                           "(a checkerboard half of the zero row and column calibrates)")
     result = coupling_study(
         np.stack([np.asarray(frames_x), np.asarray(frames_y)], axis=1),
         np.deg2rad(np.asarray(manifest["stage_angle_deg"])),
@@ -225,6 +234,8 @@ def coupling_check(run_dir: Path, out: Path | None = None
         f"{n}_max_within_{CENTRAL_DEG}deg_arcsec": result.worst(n, CENTRAL_DEG) for n in names}
     where = _figures_dir(run_dir, out)
     atomic_write_json(where / "coupling.json", worst)
+    from report.plots import coupling_figure, save_figure
+
     save_figure(coupling_figure(result, title=f"{scene['name']}: cross-axis coupling"),
                 where / "coupling.png")
     return worst, [where / "coupling.json", where / "coupling.png"]

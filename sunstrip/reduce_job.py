@@ -15,6 +15,7 @@ solar disc). A strip holding a non-finite irradiance value gets the flag
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,7 @@ from detector.model import PixelFlag
 from scenes.load import replace
 from scenes.schema import Scene
 from scenes.units import ARCMIN, ARCSEC
+from sunstrip import __version__
 from sunstrip.datasets import (
     AngleTable,
     Dataset,
@@ -39,6 +41,7 @@ from sunstrip.datasets import (
     read_json,
 )
 from sunstrip.datasets.calibration import design_difference, design_of, parse_calibration
+from sunstrip.datasets.conventions import global_attributes, history_line, run_name
 from sunstrip.datasets.files import one_line
 from validation.experiment import (
     Experiment,
@@ -184,7 +187,7 @@ def run_calibrate(out: Path, spec: EstimatorSpec, *, kind: str = "piecewise_line
         cal = fit_stage_calibration(
             sums, strips.truth_rad, reduction, strips.scene.ccd.n_pixels,
             segment_rad=segment_arcmin * ARCMIN, kind=kind, field=field,
-            meta={"source": strips.source, "run": str(out), "channel": channel,
+            meta={"source": strips.source, "run": run_name(out), "channel": channel,
                   "config_hash": strips.manifest_hash,
                   "semidiameter_arcsec": strips.scene.source_semidiameter_arcsec,
                   "pitch_um": strips.scene.ccd.pitch_um,
@@ -308,7 +311,8 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
     """
     if cal is not None:
         scale = strips.scene.source_semidiameter_arcsec \
-            / cal.meta.get("semidiameter_arcsec", strips.scene.source_semidiameter_arcsec)
+            / (cal.meta.get("semidiameter_arcsec")  # null or absent: not recorded
+               or strips.scene.source_semidiameter_arcsec)
         reduction = cal.reduction.for_disc(scale)
     else:
         reduction = _reduction(strips, spec)
@@ -386,7 +390,15 @@ def _write_angles(table: Path, strips: Strips, exp: Experiment, pos, flag, chann
     # the y channel measures the cross angle: its column says so
     names = COLUMNS if channel == "x" else tuple(
         "cross_angle_deg" if c == "stage_angle_deg" else c for c in COLUMNS)
-    meta = {"run": str(strips.run), "config_hash": strips.manifest_hash,
+    cf = global_attributes("sunstrip reduced angles", sunstrip_version=__version__,
+                           config_hash=strips.manifest_hash,
+                           history=history_line(f"sunstrip {__version__} reduce "
+                                                f"{run_name(strips.run)}",
+                                                time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                              time.gmtime())))
+    # ``source`` keeps its meaning here (the strips reduced: exposed or irradiance), which
+    # calibrations and readers match; sunstrip's version is in ``history``
+    meta = cf | {"run": run_name(strips.run), "config_hash": strips.manifest_hash,
             "source": strips.source, "channel": channel, "estimator": exp.estimator,
             "calibration": "lens model" if cal is None else "calibration table",
             "calibrated": "yes" if cal is not None else "no",

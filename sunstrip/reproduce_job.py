@@ -4,7 +4,8 @@ Renders the plan of :mod:`sunstrip.reproduce_plan` (through its cache), exposes 
 runs the cases of :mod:`validation.cases`, the experiment of :mod:`validation.experiment`
 (the reduction ``calibrate`` and ``reduce`` use), the readings and the sensor Monte Carlo
 of :mod:`validation.sensors`, and writes ``report.md``, ``report.html``, the figures and
-``summary.json`` through :mod:`validation.summary`.
+``summary.json`` through :mod:`validation.summary` (the numbers) and
+:mod:`report.reproduce` (the report).
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from centroid.registry import EstimatorSpec
 from detector.model import conversion
 from detector.noise import expose_frames
 from render.sun import disc_model
+from report.reproduce import write_report
 from scenes.load import load_scene, replace
-from sunstrip.datasets import atomic_write_bytes, atomic_write_json
+from sunstrip.datasets import atomic_write_bytes, atomic_write_json, guard_output_dir
 from sunstrip.reproduce_flight import flight_results, with_tolerances
 from sunstrip.reproduce_plan import (
     DERIVATIVE_STEP_PX,
@@ -72,6 +74,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
     t0 = time.perf_counter()
     sizes = QUICK if quick else FULL
     scene = load_scene(preset)
+    guard_output_dir(out, "reproduce")
     out.mkdir(parents=True, exist_ok=True)
     requests = render_requests(scene, sizes)
     total = len(requests) + len(ANALYSIS)
@@ -219,7 +222,7 @@ def run_reproduce(preset: str, out: Path, *, quick: bool = False, workers: int =
                               unknowns_s=unknowns.compute_s,
                               analysis_s=time.perf_counter() - t0 - render_s - mc_this_run_s
                               - unknowns_this_run_s))
-    doc = summary.write_report(result, out)
+    doc = write_report(result, out)
     atomic_write_bytes(out / "report.md", doc.markdown.encode())
     atomic_write_bytes(out / "report.html", doc.html.encode())
     atomic_write_json(out / "summary.json", doc.summary)

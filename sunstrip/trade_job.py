@@ -22,7 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from scenes.load import scene_from_dict, scene_inputs
-from sunstrip.datasets import DatasetError, atomic_write_bytes, atomic_write_json, read_json
+from sunstrip.datasets import (
+    DatasetError,
+    atomic_write_bytes,
+    atomic_write_json,
+    guard_output_dir,
+    read_json,
+)
 from validation.trade_schema import Plan, Point, Settings, plan_study, point_hash
 
 #: Worker processes: one BLAS / OpenMP thread each (Dr.Jit is capped in render.workers).
@@ -84,12 +90,12 @@ def compute_point(payload: dict) -> dict:
     lab = payload.get("lab")
     lab = None if lab is None else scene_from_dict(lab, source="trade point (lab)")
     figures = evaluate_point(scene, spec, settings, strips, lab)
-    return {"figures": {k: _plain(v) for k, v in figures.items()},
+    return {"figures": {k: plain_figure(v) for k, v in figures.items()},
             "note": point_note(figures),
             "meta": {"wall_s": round(time.perf_counter() - t0, 3), "pid": os.getpid()}}
 
 
-def _plain(v):
+def plain_figure(v):
     """A figure for JSON: a number, "inf" / "-inf", or None for NaN."""
     if isinstance(v, int | bool) or v is None:
         return v
@@ -99,8 +105,8 @@ def _plain(v):
     return f if math.isfinite(f) else None
 
 
-def _figure(v) -> float:
-    """Inverse of :func:`_plain` (None is NaN)."""
+def figure_value(v) -> float:
+    """Inverse of :func:`plain_figure` (None is NaN)."""
     return math.nan if v is None else float(v)
 
 
@@ -141,7 +147,8 @@ def build_tasks(plan: Plan, fidelities: tuple[str, ...]) -> list[Task]:
     return tasks
 
 
-def _payload(task: Task, settings: Settings) -> dict:
+def point_payload(task: Task, settings: Settings) -> dict:
+    """What :func:`compute_point` needs of a task: plain data, shipped to a worker."""
     lab = task.point.lab_scene
     return {"scene": scene_inputs(task.point.scene), "estimator": task.point.spec.to_dict(),
             "settings": settings.model_dump(mode="json"), "fidelity": task.fidelity,
@@ -170,7 +177,7 @@ def _read_cache(path: Path) -> dict | None:
 
 
 def _is_figure(v) -> bool:
-    """A figure as :func:`_plain` writes it: a finite number, "inf", "-inf" or None."""
+    """A figure as :func:`plain_figure` writes it: a finite number, "inf", "-inf" or None."""
     if v is None or isinstance(v, str):
         return v in (None, "inf", "-inf")
     return isinstance(v, int | float) and math.isfinite(v)
@@ -189,10 +196,34 @@ def cluster_client(workers: int, scheduler: str | None) -> Iterator[Any]:
         with client:
             yield client
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.CRITICAL,
-                      env=THREAD_ENV) as cluster, Client(cluster) as client:
-        yield client
+    import dask
+
+    with dask.config.set(local_worker_config()):
+        try:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.CRITICAL,
+                                   env=THREAD_ENV)
+        except (RuntimeError, OSError) as exc:  # no temporary directory, process, port
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ClusterError(f"--workers: cannot start {workers} local Dask worker(s) "
+                               f"({reason})") from exc
+        with cluster, Client(cluster) as client:
+            yield client
+
+
+def local_worker_config() -> dict[str, Any]:
+    """What the local workers change in Dask's defaults (docs/benchmarks.md, "Dask
+    workers"): no ``MALLOC_TRIM_THRESHOLD_`` (the nanny sets 64 KiB, so that glibc hands
+    memory back at nearly every free: a render in a worker took 1.7-2x the time it takes
+    in a plain process) and no statistical profiler (it samples every worker thread's
+    stack every 10 ms)."""
+    import dask
+    import distributed  # noqa: F401 - registers the distributed.* defaults
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}))
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return {"distributed.nanny.pre-spawn-environ": env,
+            "distributed.worker.profile.enabled": False}
 
 
 def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] = ("analytic",),
@@ -212,6 +243,7 @@ def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] 
 
     t0 = time.perf_counter()
     plan = plan_study(study_path)  # every point validated before anything is written
+    guard_output_dir(out, "trade")
     settings = plan.study.settings
     tasks = build_tasks(plan, fidelities)
     cache = out / POINTS
@@ -225,7 +257,7 @@ def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] 
     if todo:
         with cluster_client(workers, scheduler) as client:
             n_workers = len(client.scheduler_info().get("workers", {}))
-            futures = {client.submit(compute_point, _payload(t, settings),
+            futures = {client.submit(compute_point, point_payload(t, settings),
                                      key=f"trade-{t.fidelity}-{t.hash[:24]}", pure=False): t
                        for t in todo}
             for fut in as_completed(futures):
@@ -255,7 +287,7 @@ def run_trade(study_path: Path | str, out: Path, *, fidelities: tuple[str, ...] 
                                       if (r := _read_cache(cache / f"{t.hash}.json"))}))
     run = TradeRun(plan, rows, tuple(computed), cached, tuple(failed),
                    time.perf_counter() - t0, n_workers)
-    from validation.trade_report import build_report
+    from report.trade import build_report
 
     markdown, html = build_report(out, plan, rows + extra, computed=len(computed),
                                   cached=len(cached), failed=len(failed), wall_s=run.wall_s)
@@ -278,7 +310,7 @@ def _rows(plan: Plan, tasks: list[Task], records: dict[str, dict],
         row = {"point": t.point.index + 1, "role": role, "fidelity": t.fidelity,
                "hash": t.hash[:16], **base_params(t.point, plan.keys)}
         figures = record["figures"] if record else {}
-        row |= {k: _figure(figures.get(k)) for k in FIGURES}
+        row |= {k: figure_value(figures.get(k)) for k in FIGURES}
         reason = (failed or {}).get(t.hash, "failed in an earlier run")
         row["error"] = "" if record else f"{reason} (not cached; rerun to retry)"
         row["note"] = record.get("note", "") if record else ""

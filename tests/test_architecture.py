@@ -24,7 +24,8 @@ def _modules(*packages: str) -> list[Path]:
     return [p for pkg in packages for p in sorted((ROOT / pkg).rglob("*.py"))]
 
 
-@pytest.mark.parametrize("path", _modules("centroid", "validation", "scenes", "sunstrip"),
+@pytest.mark.parametrize("path", _modules("centroid", "validation", "report", "scenes",
+                                          "sunstrip"),
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_only_render_talks_to_mitsuba(path):
     assert not _imports(path) & MITSUBA
@@ -34,6 +35,28 @@ def test_only_render_talks_to_mitsuba(path):
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_core_layers_do_not_reach_up(path):
     assert not _imports(path) & {"render", "sunstrip", "typer", "rich"}
+
+
+@pytest.mark.parametrize("path", _modules("report"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_report_sits_on_the_science_below_the_jobs(path):
+    """report/ presents validation/'s results (and centroid/, detector/, scenes/ names):
+    never the renderer, the jobs or the CLI."""
+    assert not _imports(path) & (MITSUBA | {"render", "sunstrip", "typer", "rich"})
+
+
+@pytest.mark.parametrize("path", _modules("validation"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_science_does_not_know_its_report(path):
+    assert "report" not in _imports(path)
+
+
+def test_the_reports_are_written_by_the_libraries():
+    """Markdown and HTML go through markdown-it-py and Jinja2: no module escapes HTML by
+    hand (``html``) and the writer imports both."""
+    assert {"markdown_it", "jinja2"} <= _imports(ROOT / "report" / "document.py")
+    hand = [p.relative_to(ROOT).as_posix() for p in _modules(
+        "scenes", "render", "detector", "centroid", "validation", "report", "sunstrip")
+        if "html" in _imports(p)]
+    assert not hand, hand
 
 
 def test_one_module_sets_the_variant():
@@ -65,7 +88,8 @@ ONE_DEFINITION = ("ARCSEC", "ARCMIN", "DEG", "DEFAULT_THRESHOLD_FRACTION",
 def test_units_and_defaults_have_one_definition():
     """A module-level assignment to a shared constant exists once in the packages."""
     where: dict[str, list[str]] = {name: [] for name in ONE_DEFINITION}
-    for path in _modules("scenes", "render", "detector", "centroid", "validation", "sunstrip"):
+    for path in _modules("scenes", "render", "detector", "centroid", "validation", "report",
+                         "sunstrip"):
         for node in ast.parse(path.read_text()).body:
             targets = node.targets if isinstance(node, ast.Assign) else []
             for t in targets:
@@ -78,7 +102,7 @@ def test_units_and_defaults_have_one_definition():
 
 def test_no_threshold_default_is_typed_as_a_number():
     """Every ``threshold_fraction=`` default is the one constant, never a literal 0.1."""
-    for path in _modules("centroid", "validation", "sunstrip"):
+    for path in _modules("centroid", "validation", "report", "sunstrip"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 args = node.args.args + node.args.kwonlyargs
@@ -120,7 +144,7 @@ def test_jobs_reach_files_only_through_the_datasets_package(path):
 
 def test_only_the_datasets_package_stores_run_directories():
     users = {p.relative_to(ROOT).as_posix() for p in _modules(
-        "sunstrip", "scenes", "render", "detector", "centroid", "validation")
+        "sunstrip", "scenes", "render", "detector", "centroid", "validation", "report")
         if _imports(p) & STORAGE}
     assert users and all(u.startswith("sunstrip/datasets/") for u in users), users
 
@@ -142,7 +166,7 @@ def test_the_gnc_package_sits_below_the_jobs(path):
 
 def test_only_the_basilisk_module_imports_basilisk():
     users = {p.relative_to(ROOT).as_posix() for p in _modules(
-        "sunstrip", "scenes", "render", "detector", "centroid", "validation")
+        "sunstrip", "scenes", "render", "detector", "centroid", "validation", "report")
         if "Basilisk" in _imports(p)}
     assert users == {"sunstrip/gnc/basilisk.py"}
     # and nothing loads it at import time: only a caller that flies Basilisk does

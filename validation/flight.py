@@ -170,3 +170,41 @@ def thermal_sweep(calibrations: dict[float, tuple[Sweep, Reference | None]],
                         tuple(e.max_error(whole_field=False) for e in plain),
                         tuple(e.max_error(whole_field=False) for e in comp),
                         tuple(sorted(calibrations)), mean, plain[0].test_angle_deg)
+
+
+def summary(fr) -> dict:
+    """The lab-to-flight entries of ``summary.json`` (arcsec, C): ``transfer``, ``thermal``
+    and ``tolerance_monte_carlo``, from a ``sunstrip.reproduce_flight.FlightResults``."""
+    lab = fr.transfer[0]
+    th = fr.thermal
+    out = {
+        "transfer": {
+            "lab_source": {k.split(".", 1)[1]: v for k, v in LAB_SOURCE.items()},
+            "tests": list(lab.tests),
+            "max_error_arcsec": max(lab.max_error_arcsec),
+            "self_max_error_arcsec": max(lab.self_max_error_arcsec),
+            "untruncated_max_error_arcsec": max(lab.untruncated_arcsec),
+            "self_untruncated_max_error_arcsec": max(lab.self_untruncated_arcsec),
+            "by_test_arcsec": list(lab.max_error_arcsec),
+            "cases": {t.label: max(t.max_error_arcsec) for t in fr.transfer[1:]},
+            "band": None if fr.band_transfer is None else {
+                "max_error_arcsec": max(fr.band_transfer.max_error_arcsec),
+                "self_max_error_arcsec": max(fr.band_transfer.self_max_error_arcsec)}},
+        "thermal": {
+            "temperatures_c": list(th.temperatures_c),
+            "max_error_arcsec": list(th.max_error_arcsec),
+            "compensated_max_error_arcsec": list(th.compensated_max_error_arcsec),
+            "untruncated_max_error_arcsec": list(th.untruncated_arcsec),
+            "compensated_untruncated_max_error_arcsec": list(th.compensated_untruncated_arcsec),
+            "calibration_temperatures_c": list(th.calibration_c)},
+    }
+    mc = fr.tolerance_monte_carlo
+    if mc is not None:
+        out["tolerance_monte_carlo"] = {
+            "instruments": len(mc.max_error_arcsec),
+            "max_error_p50_arcsec": mc.percentile("max_error_arcsec", 50),
+            "max_error_p95_arcsec": mc.percentile("max_error_arcsec", 95),
+            "three_sigma_p50_arcsec": mc.percentile("three_sigma_arcsec", 50),
+            "three_sigma_p95_arcsec": mc.percentile("three_sigma_arcsec", 95),
+            "shares": dict(mc.shares), "dominant": mc.dominant}
+    return out

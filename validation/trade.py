@@ -280,3 +280,14 @@ def experiment_figures(exp: experiment.Experiment | None, central_deg: float,
         "calibrated_3sigma_total_arcsec": exp.three_sigma(),
         "subdivision": ratio(pixel_arcsec, three),
     }
+
+
+def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """Indices of the points no other beats on both counts (wider field, smaller error),
+    ordered by field of view."""
+    fov, error = np.asarray(fov, float), np.asarray(error, float)
+    ok = np.flatnonzero(np.isfinite(fov) & np.isfinite(error))
+    front = [i for i in ok if not any(
+        fov[j] >= fov[i] and error[j] <= error[i] and (fov[j] > fov[i] or error[j] < error[i])
+        for j in ok)]
+    return np.asarray(sorted(front, key=lambda i: fov[i]), dtype=int)

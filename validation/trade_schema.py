@@ -159,7 +159,8 @@ def read_study(path: Path) -> Study:
         raise StudyError(f"{path}: {_one_line(exc)}") from exc
 
 
-def _check_key(path: Path, table: str, key: str, inputs: dict) -> None:
+def check_key(path: Path, table: str, key: str, inputs: dict) -> None:
+    """Refuse a key no scene, estimator or lab key names (one line naming ``table.key``)."""
     section, _, rest = key.partition(".")
     if section == "lab":
         if not rest.startswith(LAB_SECTIONS):
@@ -228,9 +229,12 @@ def _split(updates: dict[str, Any]) -> tuple[dict, dict, dict]:
     return scene, est, lab
 
 
-def _make_point(path: Path, base: Scene, fixed: dict, params: dict, index: int, total: int,
-                role: str = "grid") -> Point:
-    where = f"point {index + 1} of {total}" if role == "grid" else "the base design"
+def make_point(path: Path, base: Scene, fixed: dict, params: dict, index: int, total: int,
+               role: str = "grid", where: str | None = None) -> Point:
+    """The point of ``base`` with ``fixed | params`` applied (scene, estimator and lab
+    keys), validated: :class:`StudyError` naming the point (``where``, by default its
+    place in the grid) when a value is refused."""
+    where = where or (f"point {index + 1} of {total}" if role == "grid" else "the base design")
     scene_up, est_up, lab_up = _split(fixed | params)
     try:
         scene = replace(base, scene_up, source=f"{path} ({where})") if scene_up else base
@@ -253,14 +257,14 @@ def plan_study(path: Path | str) -> Plan:
     inputs = scene_inputs(base)
     for table, keys in (("fixed", study.fixed), ("vary", study.vary)):
         for key in keys:
-            _check_key(path, table, key, inputs)
+            check_key(path, table, key, inputs)
     overlap = sorted(set(study.fixed) & set(study.vary))
     if overlap:
         raise StudyError(f"{path}: fixed.{overlap[0]}: also in [vary]")
     combos = _combinations(path, study)
-    points = tuple(_make_point(path, base, study.fixed, c, i, len(combos))
+    points = tuple(make_point(path, base, study.fixed, c, i, len(combos))
                    for i, c in enumerate(combos))
-    reference = _make_point(path, base, study.fixed, {}, -1, len(combos), role="base design")
+    reference = make_point(path, base, study.fixed, {}, -1, len(combos), role="base design")
     return Plan(study, path, tuple(study.vary), points, reference)
 
 

@@ -51,6 +51,10 @@ class Coupling:
                 a = a[np.abs(self.cross_deg) <= within_deg, :]
         return float(np.nanmax(np.abs(a)))
 
+MIN_GRID = 9
+"""The smallest side of a grid the coupling study calibrates on (a checkerboard half of
+its zero row and column)."""
+
 
 def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndarray, *,
                    count: int, cross_count: int, pixel_angle_arcsec: float,
@@ -64,7 +68,7 @@ def coupling_study(frames: np.ndarray, stage_rad: np.ndarray, cross_rad: np.ndar
     """
     if frames.ndim != 3 or frames.shape[1] != 2:
         raise ValueError("coupling_study needs the frames of a two-axis render (n, 2, n_px)")
-    if cross_count < 9 or count < 9:
+    if cross_count < MIN_GRID or count < MIN_GRID:
         raise ValueError("coupling_study needs at least a 9 x 9 grid (a checkerboard half "
                          "of the zero row and column must calibrate)")
     shape = (cross_count, count)

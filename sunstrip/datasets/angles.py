@@ -2,7 +2,9 @@
 
 Both are written piece by piece (bounded memory) to temporaries and renamed into place
 together at the end; the Parquet file carries the CSV's columns with their types and the
-reduction's description (run, config hash, source, estimator) as key-value metadata.
+reduction's description (run, config hash, source, estimator) and CF-1.10's global
+attributes as key-value metadata, and each column's UDUNITS ``units`` and ``long_name`` as
+its field's metadata (:data:`COLUMN_CF`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sunstrip.datasets.conventions import UNITS_CF
 from sunstrip.datasets.files import (
     DatasetError,
     fsync_directory,
@@ -24,6 +27,22 @@ from sunstrip.datasets.files import (
 INTEGER_COLUMNS = ("frame", "realization", "flag")
 EXACT_COLUMNS = ("stage_angle_deg", "cross_angle_deg")
 """Columns written with every digit (repr), the others with 6 decimals ("" for NaN)."""
+COLUMN_CF = {
+    "frame": ("index", "frame index"), "realization": ("index", "noise realization index"),
+    "stage_angle_deg": ("angle", "stage angle (truth)"),
+    "cross_angle_deg": ("angle", "cross angle (truth)"),
+    "truth_arcsec": ("angle_arcsec", "true angle of the channel"),
+    "measured_arcsec": ("angle_arcsec", "measured angle"),
+    "error_arcsec": ("angle_arcsec", "measured minus true angle"),
+    "position_px": ("position_px", "image centroid, pixel index"),
+    "flag": ("flag", "strip flags")}
+"""Each column's unit (a key of UNITS_CF) and long name, written as its field's metadata."""
+
+
+def column_metadata(name: str) -> dict[str, str]:
+    """A column's CF metadata: ``units`` (UDUNITS) and ``long_name``."""
+    unit, long_name = COLUMN_CF[name]
+    return {"units": UNITS_CF[unit], "long_name": long_name}
 
 
 def _text(name: str, values: np.ndarray) -> list[str]:
@@ -64,13 +83,18 @@ class AngleTable:
         import pyarrow.parquet as pq
 
         types = [pa.int64() if n in INTEGER_COLUMNS else pa.float64() for n in names]
-        schema = pa.schema(list(zip(names, types, strict=True)),
+        schema = pa.schema([pa.field(n, t, metadata=column_metadata(n))
+                            for n, t in zip(names, types, strict=True)],
                            metadata=describe(metadata))
+        self._csv = None
         try:
             self._csv = open(self._tmp_csv, "x", encoding="utf-8", newline="")
             self._parquet = pq.ParquetWriter(self._tmp_parquet, schema)
-        except OSError as exc:
+        except OSError as exc:  # either temporary may exist by then (a full disk)
+            if self._csv is not None:
+                self._csv.close()
             remove_path(self._tmp_csv)
+            remove_path(self._tmp_parquet)
             raise DatasetError(f"{self.csv_path}: {exc.strerror or exc}") from exc
         self._csv.write(",".join(names) + "\n")
 

@@ -45,6 +45,15 @@ class _Open(_Record):
     model_config = ConfigDict(extra="allow", frozen=True, strict=True, allow_inf_nan=False)
 
 
+class TableMetaRecord(_Open):
+    """What a table's fit reports (printed, never computed with): typed all the same."""
+
+    n_points: int | None = Field(None, ge=1)
+    segment_arcmin: Positive | None = None
+    rms_residual_arcsec: Finite | None = Field(None, ge=0)
+    max_residual_arcsec: Finite | None = Field(None, ge=0)
+
+
 class TableRecord(_Record):
     """One regime's position-to-angle table (:class:`centroid.calibration.Calibration`)."""
 
@@ -53,7 +62,7 @@ class TableRecord(_Record):
     degree: int
     knots_px: list[Finite] = Field(min_length=2)
     values_rad: list[Finite]
-    meta: dict[str, Any] = {}
+    meta: TableMetaRecord = TableMetaRecord()
 
     @model_validator(mode="after")
     def _shape(self) -> TableRecord:

@@ -47,6 +47,14 @@ from zarr.codecs import BloscCodec, BloscShuffle, Crc32cCodec, ZstdCodec
 
 from detector.model import ADC_HIGH, ADC_LOW, FULL_WELL, NON_FINITE
 from scenes.load import _one_line
+from sunstrip.datasets.conventions import (
+    GLOBAL_KEYS,
+    UNITS_CF,
+    decode_record,
+    encode_record,
+    global_attributes,
+    history_line,
+)
 from sunstrip.datasets.files import DatasetError, fsync_tree, one_line, read_json
 from sunstrip.datasets.models import CHANNEL_SUFFIX, Crc32, Exposure, parse_exposure
 
@@ -120,7 +128,7 @@ def create_store(path: Path, *, n_frames: int, realizations: int, n_pixels: int,
         dtype = np.dtype(np.uint8 if name.startswith("flags") else dn_dtype)
         attrs = ({"long_name": "pixel flags", "flag_masks": list(FLAG_BITS.values()),
                   "flag_meanings": " ".join(FLAG_BITS)} if name.startswith("flags")
-                 else {"long_name": "ADC output", "units": "DN"})
+                 else {"long_name": "ADC output", "units": UNITS_CF["dn"]})
         group.create_array(name, shape=shape, chunks=(chunk_frames, *shape[1:]), dtype=dtype,
                            compressors=_codecs(name, dtype, dn_codec), fill_value=0,
                            chunk_key_encoding={"name": "default", "separator": "."},
@@ -131,7 +139,8 @@ def create_store(path: Path, *, n_frames: int, realizations: int, n_pixels: int,
         array = group.create_array(name, shape=(n_frames,), chunks=(n_frames,),
                                    dtype=np.float64, fill_value=np.nan, dimension_names=("frame",),
                                    compressors=[ZstdCodec(level=0), Crc32cCodec()],
-                                   attributes={"units": "deg", "long_name": COORDINATES[name],
+                                   attributes={"units": UNITS_CF["angle"],
+                                               "long_name": COORDINATES[name],
                                                "_FillValue": _NAN_BASE64})
         array[:] = np.asarray(values, np.float64)
 
@@ -211,9 +220,13 @@ def finish_store(path: Path, record: Exposure, *, durable: bool) -> None:
     attributes, consolidate the metadata and, when ``durable``, fsync every file and
     directory of the store."""
     checks = seal(path, record)
+    cf = global_attributes("sunstrip exposure: CCD frames in DN", config_hash=record.config_hash,
+                           sunstrip_version=record.versions.sunstrip,
+                           history=history_line("sunstrip expose", record.created_utc))
     with _quiet():
         group = zarr.open_group(path, mode="r+")
-        group.attrs.update(record.to_dict() | {CHECKSUMS: checks.model_dump(mode="json")})
+        group.attrs.update(cf | encode_record(record.to_dict() | {
+            CHECKSUMS: checks.model_dump(mode="json")}))
         zarr.consolidate_metadata(path)
     if durable:
         fsync_tree(path, skip=_is_data_chunk)  # ChunkWriter fsynced the chunks
@@ -225,6 +238,9 @@ def _is_data_chunk(name: str) -> bool:
 
 CHECKSUMS = "checksums"
 """The store's attribute beside the exposure record's fields (:class:`StoreChecks`)."""
+RECORD_JSON = {"detector", "channels", "flag_bits", "units", "durable", "versions", CHECKSUMS}
+"""The attributes stored as JSON text (:func:`~sunstrip.datasets.conventions.encode_record`:
+netCDF takes no mappings or booleans); a store made before holds them as JSON values."""
 
 
 class _Checks(BaseModel):
@@ -381,7 +397,8 @@ class ExposureReader:
         attrs = root.get("attributes") if isinstance(root, dict) else None
         if not isinstance(attrs, dict):
             raise DatasetError(f"{self.path}/zarr.json: not a Zarr group's metadata")
-        attrs = dict(attrs)
+        attrs = decode_record({k: v for k, v in attrs.items() if k not in GLOBAL_KEYS},
+                              RECORD_JSON, where)
         checks = attrs.pop(CHECKSUMS, None)
         self.record = parse_exposure(attrs, where)
         r = self.record
@@ -542,6 +559,6 @@ def storage_versions(sunstrip_version: str) -> dict[str, str]:
             "numcodecs": version("numcodecs")}
 
 
-UNITS = {"dn": "DN (ADC output)",
+UNITS = {"dn": UNITS_CF["dn"],
          "flags": ", ".join(f"{bit} {name}" for name, bit in FLAG_BITS.items()),
-         "stage_angle_deg": "deg", "cross_angle_deg": "deg"}
+         "stage_angle_deg": UNITS_CF["angle"], "cross_angle_deg": UNITS_CF["angle"]}

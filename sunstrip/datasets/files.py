@@ -321,13 +321,32 @@ def _file_kind(mode: int) -> str:
     return "not a plain file"
 
 
+class _NotJson(str):
+    """A NaN, Infinity or -Infinity token where a JSON number belongs (RFC 8259 has none;
+    our writers never write one): kept while parsing, so that its field can be named."""
+
+
+def _not_json_field(data: Any) -> tuple[str, str] | None:
+    """(dotted field, token) of the first :class:`_NotJson` in ``data``, or None."""
+    stack = [("", data)]
+    while stack:
+        where, obj = stack.pop()
+        if isinstance(obj, _NotJson):
+            return where or "(the whole file)", str(obj)
+        items = obj.items() if isinstance(obj, dict) else \
+            enumerate(obj) if isinstance(obj, list) else ()
+        stack.extend(reversed([(f"{where}.{k}" if where else str(k), v) for k, v in items]))
+    return None
+
+
 def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES,
               max_depth: int = MAX_JSON_DEPTH) -> Any:
     """A JSON file's content, or DatasetError: missing, not a regular file, larger than
-    ``max_bytes``, unreadable, not JSON, or nested deeper than ``max_depth``."""
+    ``max_bytes``, unreadable, not JSON (NaN and Infinity included), or nested deeper than
+    ``max_depth``."""
     text = read_text_limited(Path(path), max_bytes, "JSON file")
     try:
-        data = json.loads(text)
+        data = json.loads(text, parse_constant=_NotJson)
     except RecursionError as err:  # the parser's own limit (about 1000 levels)
         raise DatasetError(f"{path}: lists or objects nested deeper than {max_depth} "
                            "levels; not a file sunstrip wrote") from err
@@ -336,4 +355,9 @@ def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES,
     if _json_depth(data, max_depth) > max_depth:
         raise DatasetError(f"{path}: lists or objects nested deeper than {max_depth} "
                            "levels; not a file sunstrip wrote")
+    if "NaN" in text or "Infinity" in text:  # the walk only where a token may be
+        bad = _not_json_field(data)
+        if bad is not None:
+            raise DatasetError(f"{path}: {bad[0]}: {bad[1]} is not a JSON number (sunstrip "
+                               "never writes one: the file is damaged)")
     return data

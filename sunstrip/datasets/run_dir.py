@@ -168,6 +168,7 @@ class Dataset:
             and ``force`` is not set; or another job holds it.
         """
         path = Path(path)
+        guard_output_dir(path, "render")
         try:
             path.mkdir(parents=True, exist_ok=True)
         except FileExistsError as err:
@@ -453,7 +454,8 @@ def _refusal(path: PathLike, option: str, root: Path, target: Path, own: bool) -
 
 def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
                   datasets: Iterable[PathLike] = (),
-                  inputs: Iterable[tuple[PathLike, str]] = ()) -> None:
+                  inputs: Iterable[tuple[PathLike, str]] = (),
+                  creates_dirs: bool = False) -> None:
     """Refuse, before any work, an output path that would replace data: the one rule of
     every writer (calibrate, reduce, error-model, ...).
 
@@ -471,6 +473,8 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
     datasets : the run directories the writer's outputs are made from
     inputs : (path, what it is) of every other file the writer reads, e.g.
         ``(cal, "the calibration it reads")``
+    creates_dirs : the writer makes the outputs' directories; else each must exist (so
+        that a missing one is said before the work, not after it)
 
     Raises
     ------
@@ -481,6 +485,9 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
     read = [(Path(os.path.realpath(p)), what) for p, what in inputs]
     for path in outputs:
         target = Path(os.path.realpath(path))
+        if not creates_dirs and not target.parent.is_dir():
+            raise DatasetError(f"{option}: {path}: its directory {Path(path).parent} does "
+                               "not exist")
         for source, what in read:
             if target == source:
                 raise DatasetError(f"{option}: {path} would replace {what}; write it "
@@ -490,6 +497,43 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
             reason = _refusal(path, option, root, target, root in own)
             if reason:
                 raise DatasetError(reason)
+
+
+#: The results directories of the jobs that write one (``--out DIR``), each known by
+#: the files only it writes there: another job's directory is refused, never mixed into.
+RESULTS_DIRS = {"reproduce": ("summary.json", "cache"), "trade": ("results.csv", "points"),
+                "optimize": ("study.db", "trials.csv")}
+
+
+def guard_output_dir(path: PathLike, job: str, *, option: str = "--out") -> None:
+    """Refuse, before any work, the directory a job writes into when it would mix with
+    data: a render's run directory may not lie inside another run directory (a dataset
+    holds only what is made from it: ``render --out d/exposed.zarr`` would write into
+    d's store); a results directory (``job`` a key of :data:`RESULTS_DIRS`) may be
+    neither a run directory nor inside one, nor another job's results directory.
+
+    Raises
+    ------
+    DatasetError
+        One line naming ``option``, the path and why.
+    """
+    target = Path(os.path.realpath(path))
+    root = run_dir_of(target.parent if job == "render" else target)
+    if root is not None:
+        note = writer_note(root)
+        held = f", which is locked by {note}" if note else ""
+        what = f"a run directory{held}" if root == target else \
+            f"inside the run directory {root}{held} (a dataset holds only what is made from it)"
+        raise DatasetError(f"{option}: {path} is {what}; write the output elsewhere")
+    if os.path.lexists(target) and not target.is_dir():
+        raise DatasetError(f"{option}: {path} exists and is not a directory; give the {job} "
+                           "a directory")
+    if job == "render" or not target.is_dir():
+        return
+    for other, marks in RESULTS_DIRS.items():
+        if other != job and all((target / m).exists() for m in marks):
+            raise DatasetError(f"{option}: {path} holds a {other} output ({', '.join(marks)}); "
+                               f"give the {job} a directory of its own")
 
 
 @contextlib.contextmanager

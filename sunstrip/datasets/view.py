@@ -7,6 +7,7 @@ import weakref
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
+from sunstrip.datasets.conventions import UNITS_CF, encode_record
 from sunstrip.datasets.files import DatasetError, one_line
 from sunstrip.datasets.models import IRRADIANCE_UNITS
 from sunstrip.datasets.run_dir import Dataset
@@ -42,8 +43,8 @@ def to_xarray(ds: Dataset) -> xr.Dataset:
     m = ds.manifest
     frames = ds.frames()
     exposure = ds.exposure()
-    coords = {"stage_angle_deg": ("frame", m.stage_angle_deg, {"units": "deg"}),
-              "cross_angle_deg": ("frame", m.cross_angle_deg, {"units": "deg"})}
+    coords = {name: ("frame", getattr(m, name), {"units": UNITS_CF["angle"]})
+              for name in ("stage_angle_deg", "cross_angle_deg")}
     view = exposure.to_xarray() if exposure is not None else xr.Dataset(coords=coords)
     for name, (_, truth, _) in coords.items():
         if exposure is not None and exposure.coordinates[name].tolist() != list(truth):
@@ -52,13 +53,13 @@ def to_xarray(ds: Dataset) -> xr.Dataset:
         view[name] = (("frame", "pixel"), pixels,
                       {"units": IRRADIANCE_UNITS, "long_name": "pixel-averaged spectral "
                        "irradiance on the CCD"})
-    view.attrs.update({
+    view.attrs.update(encode_record({  # JSON text where netCDF takes no mapping
         "render_config_hash": m.config_hash, "render_scene": m.resolved_scene.name,
         "render_samples_per_pixel": m.samples_per_pixel, "render_seed": m.seed,
         "render_variant": m.variant, "render_versions": m.versions.model_dump(),
         "render_wall_time_s": m.wall_time_s, "render_created_utc": m.created_utc,
         "render_non_finite_pixels": m.non_finite_pixels,
-    })
+    }))
     return view
 
 

@@ -174,6 +174,30 @@ class Score(_Record):
                                             "strips' mean error per angle")
     passed: bool
 
+    @model_validator(mode="after")
+    def _scored(self) -> Score:
+        figures = (self.mean_z, self.std_z, self.beyond_1_sigma, self.beyond_2_sigma,
+                   self.beyond_3_sigma)
+        if self.strips and any(f is None for f in figures):
+            raise ValueError("strips scored, but mean_z, std_z or a beyond_* fraction null")
+        return self
+
+
+class VariantScore(_Record):
+    """One bias variant's score on the selection half of the held-out angles."""
+
+    name: str
+    shortfall: Finite | None = Field(description="how far it misses the criteria (0: "
+                                     "passes); null: the nodes do not resolve the variant")
+    axes: dict[Literal["x", "y"], Score] | None
+
+
+class HeldOutScore(_Record):
+    """The chosen variant's score on one held-out sweep."""
+
+    label: str
+    axes: dict[Literal["x", "y"], Score]
+
 
 class Validation(_Record):
     """The held-out score, and how the bias variant was chosen."""
@@ -187,13 +211,13 @@ class Validation(_Record):
     node_spacing_pixels: Finite = Field(description="the same in pixels")
     criteria: dict[str, Finite] = Field(description="|mean z|, std z range, fraction "
                                         "beyond 3 sigma")
-    variants: list[dict[str, Any]] = Field(description="each variant's score on the "
-                                           "selection half of the held-out angles")
+    variants: list[VariantScore] = Field(description="each variant's score on the "
+                                         "selection half of the held-out angles")
     chosen: str
     axes: dict[Literal["x", "y"], Score] = Field(description="the chosen variant on the "
                                                  "scoring half (angles not used to choose)")
-    held_out: list[dict[str, Any]] = Field(description="the same per held-out sweep "
-                                           "(label, axes)")
+    held_out: list[HeldOutScore] = Field(description="the same per held-out sweep "
+                                         "(label, axes)")
     passed: bool
     forced: bool = Field(description="written although it failed (--force)")
 
@@ -205,7 +229,7 @@ class ErrorModel(_Record):
     frame: str
     axes_measured: list[Literal["x", "y"]] = Field(min_length=1, max_length=2)
     mounting: Mounting
-    cross_field_deg: list[Finite] | None = Field(
+    cross_field_deg: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = Field(
         description="one axis: the range of angle_y over which the x table is assumed to "
         "hold (not in the data); null for two axes")
     grid: Grid

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import report.plots as plots
 import sunstrip.datasets.frames as frames_file
 import sunstrip.expose_job as expose_job
 import sunstrip.resources as resources
-import validation.plots as plots
 from scenes.load import load_scene, replace
 from sunstrip.cli import app
 from sunstrip.datasets import DatasetError
@@ -162,7 +162,7 @@ def test_a_full_disk_in_expose_names_the_store(exposed, runs, monkeypatch, worke
 
 def test_a_full_disk_in_inspect_names_the_figure(exposed, monkeypatch):
     _, out, _ = exposed
-    assert runner.invoke(app, ["inspect", str(out)]).exit_code == 0
+    assert runner.invoke(app, ["inspect", str(out), "--figures"]).exit_code == 0
     figures = {p.name: p.read_bytes() for p in out.glob("*.png")}
     assert {"strips.png", "exposed.png"} <= set(figures)
     real_open = open
@@ -182,7 +182,7 @@ def test_a_full_disk_in_inspect_names_the_figure(exposed, monkeypatch):
 
     monkeypatch.setattr(plots, "open", lambda *a, **k: Full(real_open(*a, **k)),
                         raising=False)
-    result = runner.invoke(app, ["inspect", str(out)])
+    result = runner.invoke(app, ["inspect", str(out), "--figures"])
     line = one_line(result, ".png: No space left on device")
     assert line.split(": ")[1].rsplit("/", 1)[-1] in figures  # the figure being written
     assert {p.name: p.read_bytes() for p in out.glob("*.png")} == figures

@@ -66,10 +66,15 @@ def _refused(run: Path, tmp_path: Path, needle: str, readers=("reduce",)) -> Non
 
 
 def _edit_root(run: Path, edit) -> None:
-    """Change exposed.zarr/zarr.json's JSON in place (metadata and attributes)."""
+    """Change exposed.zarr/zarr.json's JSON in place (metadata and attributes; the
+    checksums, stored as JSON text, edited as JSON)."""
     root = _store(run) / "zarr.json"
     data = json.loads(root.read_text())
+    attrs = data["attributes"]
+    attrs[CHECKSUMS] = json.loads(attrs[CHECKSUMS])
     edit(data)
+    if CHECKSUMS in attrs:
+        attrs[CHECKSUMS] = json.dumps(attrs[CHECKSUMS])
     root.write_text(json.dumps(data))
 
 
@@ -212,7 +217,7 @@ def test_too_few_chunk_checksums_are_refused(run, tmp_path):
 
 def test_expose_records_a_checksum_per_chunk_and_the_metadata(run):
     root = json.loads((_store(run) / "zarr.json").read_text())
-    arrays = root["attributes"][CHECKSUMS]["arrays"]
+    arrays = json.loads(root["attributes"][CHECKSUMS])["arrays"]
     assert sorted(arrays) == ["cross_angle_deg", "dn", "flags", "stage_angle_deg"]
     assert [len(arrays[n]["chunk_crc32c"]) for n in sorted(arrays)] == [1, 3, 3, 1]
     for name, checks in arrays.items():

@@ -11,15 +11,18 @@ from scenes.load import replace
 from sunstrip import open_dataset
 from sunstrip.cli import app
 from sunstrip.datasets import Dataset
+from sunstrip.datasets.conventions import decode_record
+from sunstrip.datasets.exposure import RECORD_JSON
 from sunstrip.expose_job import run_expose
 
 runner = CliRunner()
 
 
 def load_exposed(out, channel=""):
-    """Exposure record, DN and flags (numpy) of a run directory."""
+    """Exposure record (its JSON text decoded), DN and flags (numpy) of a run directory."""
     with open_dataset(out) as ds:
-        return (ds.attrs, ds[f"dn{channel}"].values, ds[f"flags{channel}"].values)
+        return (decode_record(ds.attrs, RECORD_JSON, str(out)), ds[f"dn{channel}"].values,
+                ds[f"flags{channel}"].values)
 
 
 def load_frames(out):
@@ -74,7 +77,7 @@ def test_the_store_opens_with_plain_xarray(rendered):
     assert _expose(rendered, "--seed", "4", "--realizations", "2").exit_code == 0
     ds = xr.open_zarr(rendered / "exposed.zarr")
     assert ds["dn"].dims == ("frame", "realization", "pixel") and ds["dn"].dtype == np.uint16
-    assert ds["flags"].dtype == np.uint8 and ds["stage_angle_deg"].attrs["units"] == "deg"
+    assert ds["flags"].dtype == np.uint8 and ds["stage_angle_deg"].attrs["units"] == "degree"
     assert ds.attrs["detector_hash"] and ds.attrs["noise_seed"] == 4
     assert np.array_equal(ds["dn"].values, load_exposed(rendered)[1])
 
@@ -162,7 +165,7 @@ def test_bad_options(rendered):
 
 def test_inspect_shows_exposure_and_draws_the_ptc(rendered):
     assert _expose(rendered, "--realizations", "2").exit_code == 0
-    result = runner.invoke(app, ["inspect", str(rendered), "--ptc"])
+    result = runner.invoke(app, ["inspect", str(rendered), "--ptc", "--figures"])
     assert result.exit_code == 0, result.output
     assert "realizations" in result.output and "photon transfer" in result.output
     for name in ("strips.png", "exposed.png", "ptc.png"):

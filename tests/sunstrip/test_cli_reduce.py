@@ -132,7 +132,7 @@ def test_two_axis_dataset_reduces_both_channels(tmp_path):
         dn_x, dn_y = ds["dn"].values, ds["dn_y"].values
         assert ds["irradiance_y"].shape == (37 * 31, 150)
     assert dn_x.shape == dn_y.shape and not np.array_equal(dn_x, dn_y)
-    result = runner.invoke(app, ["inspect", str(out)])
+    result = runner.invoke(app, ["inspect", str(out), "--figures"])
     assert result.exit_code == 0, result.output
     assert "DN range (y)" in result.output and "flagged pixels (x)" in result.output
     for name in ("strips.png", "strips_y.png", "exposed.png", "exposed_y.png"):

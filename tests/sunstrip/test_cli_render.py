@@ -53,7 +53,7 @@ def test_render_writes_frames_and_manifest(tmp_path):
     again = runner.invoke(app, ["render", str(cfg), "--out", str(out)])
     assert again.exit_code == 0 and "nothing to do" in again.output
 
-    result = runner.invoke(app, ["inspect", str(out)])
+    result = runner.invoke(app, ["inspect", str(out), "--figures"])
     assert result.exit_code == 0, result.output
     assert (out / "strips.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "13 x 150" in result.output

@@ -1,7 +1,8 @@
 """`sunstrip reproduce --quick`: the report, its figures, summary.json, and the render cache."""
 
 import json
-from html import escape as html_escape
+import re
+from html import unescape
 
 import pytest
 from typer.testing import CliRunner
@@ -113,17 +114,22 @@ def test_lab_to_flight_in_the_summary(report):
                               "ccd_rotation_deg", "defocus_um"}
 
 
-def test_report_in_markdown_and_html_with_the_same_table(report):
+def test_report_in_markdown_and_html_with_the_same_table(report, travels, tmp_path):
     md = (report / "report.md").read_text()
     html = (report / "report.html").read_text()
     s = json.loads((report / "summary.json").read_text())
     for row in s["table"]:
-        assert row["quantity"] in md and html_escape(row["quantity"]) in html
+        assert row["quantity"] in md and row["quantity"] in unescape(html)
     if any(row["vs_paper"] == "fitted" for row in s["table"]):
         assert "| fitted |" in md and "Marked fitted: random sigma, preset noise" in md
     for name in FIGURES:
         assert (report / name).read_bytes()[:4] == b"\x89PNG"
-        assert name in md and name in html
+        assert name in md
+    # report.md links the PNG files; report.html, copied alone, embeds every one
+    linked = re.findall(r"^!\[[^\]\n]+\]\(([\w.-]+\.png)\)$", md, re.MULTILINE)
+    assert set(FIGURES) <= set(linked)
+    page = travels(report / "report.html", tmp_path / "elsewhere")
+    assert len(page.images) == len(linked)
 
 
 def test_second_run_reads_the_renders_from_the_cache(report, monkeypatch):

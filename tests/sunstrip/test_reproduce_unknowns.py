@@ -13,12 +13,13 @@ from matplotlib.figure import Figure
 
 import sunstrip.reproduce_plan as plan
 from centroid.registry import EstimatorSpec
+from report import unknowns as unknowns_report
 from scenes.load import load_scene
 from sunstrip.reproduce_unknowns import FULL, QUICK, UnknownsPlan, level_label, run_unknowns
-from validation import unknowns_report
 from validation.experiment import reference_from_frames
 from validation.sensors import sensor_monte_carlo
 from validation.unknowns_score import HEADLINE, ROW_NAMES
+from validation.unknowns_summary import annotate, summary
 
 TINY = UnknownsPlan("tiny", 4, 41, 40, (("focal_length_fraction", (-0.005, 0.005)),
                                         ("solar_distance_au", (1.0,)),
@@ -75,7 +76,7 @@ def test_the_rows_are_finite_and_the_summary_has_its_keys(tiny):
     assert np.all(res.rows["p99_error_arcsec"] <= res.rows[HEADLINE])
     assert np.all(res.rows["subdivision_max_error"]
                   == pytest.approx(res.pixel_arcsec / res.rows[HEADLINE]))
-    s = unknowns_report.summary(res)
+    s = summary(res)
     assert {"points", "parameters", "rows", "shares"} <= set(s)
     assert s["n_points"] == len(s["points"]) == 4
     assert {p["name"] for p in s["parameters"]} >= {"threshold_fraction", "full_well_e"}
@@ -113,9 +114,9 @@ def test_a_rerun_renders_nothing_and_gives_the_same_numbers(tiny, monkeypatch):
 
 def test_the_report_pieces(tiny):
     scene, _, res, _, _ = tiny
-    u = unknowns_report.summary(res)
+    u = summary(res)
     table = [{"key": "calibrated_max_error_arcsec"}, {"key": "fov_deg"}]
-    unknowns_report.annotate(table, u)
+    annotate(table, u)
     assert table[1]["unknowns"] is None
     spread, holds = unknowns_report.cells(table[0])
     assert spread.startswith(f"{u['rows'][HEADLINE]['median']:.3g} (")

@@ -18,7 +18,8 @@ HEAVY = ("xarray", "pandas", "scipy", "pyarrow", "matplotlib", "zarr", "dask", "
 #: What each command may load of them: its real work needs these.
 NEEDS = {
     "--version": (),
-    "inspect": ("zarr", "matplotlib"),  # reads the exposure, draws the figures
+    "inspect": ("zarr",),  # reads the exposure; no figures without --figures
+    "inspect --figures": ("zarr", "matplotlib"),  # and draws them
     "calibrate": ("zarr",),
     "reduce": ("zarr", "pyarrow"),  # writes the Parquet table
 }
@@ -46,6 +47,7 @@ def exposed(tmp_path, runs):
 @pytest.mark.parametrize("command", list(NEEDS))
 def test_a_small_command_loads_only_what_it_uses(exposed, command):
     args = {"--version": ["--version"], "inspect": ["inspect", "d"],
+            "inspect --figures": ["inspect", "d", "--figures"],
             "calibrate": ["calibrate", "d", "--out", "c.json"],
             "reduce": ["reduce", "d", "--cal", "cal.json", "--out", "x.csv"]}[command]
     done = subprocess.run([sys.executable, "-c", CHILD.format(heavy=HEAVY), *args],

@@ -76,7 +76,7 @@ def test_two_workers_and_one_give_identical_results(studies):
                 assert math.isfinite(float(row[key])) and float(row[key]) > 0
 
 
-def test_outputs_report_plots_and_the_study_copy(studies):
+def test_outputs_report_plots_and_the_study_copy(studies, travels, tmp_path):
     root, a, _ = studies
     out = root / "a2"
     assert (out / "analytic.toml").read_text() == a.read_text()
@@ -84,6 +84,7 @@ def test_outputs_report_plots_and_the_study_copy(studies):
     md = (out / "report.md").read_text()
     for name in ("pareto.png", "vs_ccd_pitch_um.png", "vs_estimator_threshold_fraction.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG" and name in md
+    assert len(travels(out / "report.html", tmp_path / "elsewhere").images) == 3
     rows = _rows(out)
     assert {r["role"] for r in rows} == {"grid", "grid, base design"}
     import pyarrow.parquet as pq

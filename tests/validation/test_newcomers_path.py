@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from report.narrative import paper_tally, tally_text, verdict
 from scenes.load import config_hash, load_scene, replace
 from sunstrip.cli import app
 from sunstrip.datasets import Dataset, DatasetError
 from sunstrip.datasets.angles import read_parquet_metadata
 from sunstrip.datasets.models import irradiance_channels
 from sunstrip.render_job import render_manifest
-from validation.narrative import paper_tally, tally_text, verdict
 from validation.summary import _row
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,9 +94,9 @@ def test_reduce_without_a_calibration_says_its_angles_are_uncalibrated(tmp_path)
 # ----------------------------------------------------------------- the trade report
 
 def _trade_markdown(tmp_path: Path, study_text: str, figures: dict) -> str:
+    from report.trade import build_report
     from sunstrip.trade_job import _rows, build_tasks
     from validation.trade import FIGURES
-    from validation.trade_report import build_report
     from validation.trade_schema import plan_study
 
     study = tmp_path / "study.toml"
@@ -179,8 +179,11 @@ def test_rows_better_than_the_paper_are_counted_apart_from_those_that_miss_it():
 
 
 def test_the_report_opens_with_its_one_sentence_verdict(monkeypatch):
-    import validation.narrative
+    import report.narrative
+    from report import reproduce
+    from report.document import to_markdown
     from validation import summary
+    from validation.unknowns_summary import annotate
 
     m = {"calibrated_max_error_arcsec": 2.19, "field_half_deg": 1.2,
          "estimator": "truncation_aware", "table": _table()}
@@ -195,16 +198,16 @@ def test_the_report_opens_with_its_one_sentence_verdict(monkeypatch):
     assert verdict(m).startswith("Verdict: the paper's < 2\" holds in 20 % (+-5 %) of what "
                                  "the paper leaves open (64 points; median 2.48\"")
 
-    monkeypatch.setattr(validation.narrative, "narrative", lambda r, m: [])
-    summary.unknowns_report.annotate(m["table"], None)
+    monkeypatch.setattr(report.narrative, "narrative", lambda r, m: [])
+    annotate(m["table"], None)
     r = SimpleNamespace(timing=summary.Timing(1.0, 2, 0, 1.0, 1.0), plan_name="quick",
                         scene=SimpleNamespace(name="feng1987"), flight=None)
-    blocks = summary._blocks(r, m)
-    md = summary.to_markdown(blocks)
+    blocks = reproduce._blocks(r, m)
+    md = to_markdown(blocks)
     lines = [line for line in md.splitlines() if line.strip()]
     assert lines[0].startswith("# sunstrip reproduce: feng1987")
     # the verdict, before the table and every section
-    assert lines[1].startswith("Verdict: the paper's &lt; 2\" holds in 20 %")
+    assert lines[1].startswith("Verdict: the paper's < 2\" holds in 20 %")
     assert lines[1].endswith("3 miss them (1 more fitted to them).")
     assert lines.index(next(x for x in lines if x.startswith("| quantity |"))) > 1
 

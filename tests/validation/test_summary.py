@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from report.reproduce import _fmt
 from validation.summary import (
     EXPOSURE_FITTED,
     FITTED,
     PAPER_DERIVED,
     PAPER_ROWS,
-    _fmt,
     _row,
     paper_agreement,
     paper_interval,

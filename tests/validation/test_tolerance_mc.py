@@ -184,7 +184,7 @@ def test_the_lens_draws_repeat_and_leave_the_first_five_as_they_were(preset):
 def test_the_shares_and_the_report_list_the_lens_tolerances(preset):
     from types import SimpleNamespace
 
-    from validation import flight_report
+    from report import flight as flight_report
 
     insts = tmc.draw_instruments(preset, 60)
     k = tmc.GEOMETRIC_NAMES.index("lens_radius_fraction")

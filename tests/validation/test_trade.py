@@ -10,8 +10,7 @@ from centroid.registry import EstimatorSpec
 from scenes import sun as sunlib
 from scenes.load import load_scene, replace
 from validation.profile import centroid_px, projected_disc
-from validation.trade import FIGURES, analytic_strips, evaluate_point
-from validation.trade_report import pareto_front
+from validation.trade import FIGURES, analytic_strips, evaluate_point, pareto_front
 from validation.trade_schema import Settings, StudyError, plan_study, point_hash
 
 ROOT = Path(__file__).resolve().parents[2]

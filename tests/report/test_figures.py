@@ -1,4 +1,4 @@
-"""Tests for validation.figures: the paper's experiment figures from small synthetic
+"""Tests for report.figures: the paper's experiment figures from small synthetic
 results, and saving one."""
 
 from __future__ import annotations
@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from validation.experiment import Experiment
-from validation.figures import (
+from report.figures import (
     error_vs_angle,
     error_vs_angle_estimators,
     fig4_output_vs_angle,
     fig5_fine_output,
     monte_carlo_histogram,
 )
-from validation.plots import save_figure
+from report.plots import save_figure
+from validation.experiment import Experiment
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Tests for validation.plots: the strip-stack figure and atomic PNG saving."""
+"""Tests for report.plots: the strip-stack figure and atomic PNG saving."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from validation.plots import save_figure, strips_figure
+from report.plots import save_figure, strips_figure
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

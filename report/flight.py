@@ -1,58 +1,20 @@
 """The report's lab-to-flight section: transfer, thermal sweep, tolerance Monte Carlo.
 
-Builds the ``summary.json`` entries (``transfer``, ``thermal``,
-``tolerance_monte_carlo``), the figures and the text from the results of
-:mod:`validation.flight` and :mod:`validation.tolerance_mc`; no number is typed here.
+The figures and the text, from the results of :mod:`validation.flight` and
+:mod:`validation.tolerance_mc` and their ``summary.json`` entries
+(:func:`validation.flight.summary`); no number is typed here.
 """
 
 from __future__ import annotations
 
 from matplotlib.figure import Figure
 
-from validation.figures import monte_carlo_histogram
-from validation.flight import LAB_SOURCE
-from validation.report import Heading, Image, Paragraph, Table
+from report.document import Heading, Image, Paragraph, Table
+from report.figures import monte_carlo_histogram
 
 
 def _f(v, digits=3) -> str:
     return f"{v:.{digits}g}"
-
-
-def summary(fr) -> dict:
-    """The lab-to-flight entries of ``summary.json`` (arcsec, C)."""
-    lab = fr.transfer[0]
-    th = fr.thermal
-    out = {
-        "transfer": {
-            "lab_source": {k.split(".", 1)[1]: v for k, v in LAB_SOURCE.items()},
-            "tests": list(lab.tests),
-            "max_error_arcsec": max(lab.max_error_arcsec),
-            "self_max_error_arcsec": max(lab.self_max_error_arcsec),
-            "untruncated_max_error_arcsec": max(lab.untruncated_arcsec),
-            "self_untruncated_max_error_arcsec": max(lab.self_untruncated_arcsec),
-            "by_test_arcsec": list(lab.max_error_arcsec),
-            "cases": {t.label: max(t.max_error_arcsec) for t in fr.transfer[1:]},
-            "band": None if fr.band_transfer is None else {
-                "max_error_arcsec": max(fr.band_transfer.max_error_arcsec),
-                "self_max_error_arcsec": max(fr.band_transfer.self_max_error_arcsec)}},
-        "thermal": {
-            "temperatures_c": list(th.temperatures_c),
-            "max_error_arcsec": list(th.max_error_arcsec),
-            "compensated_max_error_arcsec": list(th.compensated_max_error_arcsec),
-            "untruncated_max_error_arcsec": list(th.untruncated_arcsec),
-            "compensated_untruncated_max_error_arcsec": list(th.compensated_untruncated_arcsec),
-            "calibration_temperatures_c": list(th.calibration_c)},
-    }
-    mc = fr.tolerance_monte_carlo
-    if mc is not None:
-        out["tolerance_monte_carlo"] = {
-            "instruments": len(mc.max_error_arcsec),
-            "max_error_p50_arcsec": mc.percentile("max_error_arcsec", 50),
-            "max_error_p95_arcsec": mc.percentile("max_error_arcsec", 95),
-            "three_sigma_p50_arcsec": mc.percentile("three_sigma_arcsec", 50),
-            "three_sigma_p95_arcsec": mc.percentile("three_sigma_arcsec", 95),
-            "shares": dict(mc.shares), "dominant": mc.dominant}
-    return out
 
 
 def thermal_figure(th) -> Figure:
@@ -152,7 +114,14 @@ def _thermal(fr) -> list:
                       "in temperature between them (a thermistor on the head gives T)."),
             Table(("temperature (C)", "max error, one table (\")", "compensated (\")",
                    "untruncated, one table (\")", "untruncated, compensated (\")"), rows),
-            Image("thermal_sweep.png")]
+            Image("thermal_sweep.png",
+                  "Left: the error over the field at each temperature, with the table of "
+                  f"{th.calibration_c[len(th.calibration_c) // 2]:g} C. Right: the largest "
+                  "error over the whole field against the temperature, with that one table "
+                  f"and with the compensated table (calibrations at {nodes} C).",
+                  "Two plots: the calibrated error against the stage angle, one curve per "
+                  "temperature; and the maximum error against the temperature for one "
+                  "calibration table and for the temperature-compensated table.")]
 
 
 def _tolerances(fr, m) -> list:
@@ -186,4 +155,9 @@ def _tolerances(fr, m) -> list:
                       "on the instrument as built absorbs most of what its assembly errors "
                       "do to the image; what is left varies with its sensor and its noise."),
             Table(("draw", "1 sigma", "share of the variance (first-order)"), rows),
-            Image("tolerance_monte_carlo.png")]
+            Image("tolerance_monte_carlo.png",
+                  f"Over {n} instruments drawn from the assembly tolerances: the "
+                  "calibrated max error over the whole field (the paper's 2\" dashed) and "
+                  "the random 3 sigma (the paper's 1.2\" dashed).",
+                  f"Two histograms over {n} instruments: the calibrated maximum error and "
+                  "the random 3 sigma, each with the paper's figure as a dashed line.")]

@@ -1,4 +1,4 @@
-"""Tests for validation.budget_figures: every error-budget figure from small synthetic
+"""Tests for report.budget_figures: every error-budget figure from small synthetic
 results."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from validation.budget_figures import (
+from report.budget_figures import (
     asymmetry_figure,
     efficiency,
     fixed_error_figure,

@@ -1,7 +1,7 @@
 """The error budget in figures: the S-curve, random error against delta, estimator
 efficiency, the fixed error of PRNU, symmetric changes, asymmetric images.
 
-As :mod:`validation.figures`: each function takes result objects
+As :mod:`report.figures`: each function takes result objects
 (:mod:`validation.cases`) and returns a :class:`matplotlib.figure.Figure` built directly
 (never ``pyplot``); ``pixel_angle_arcsec`` converts the results' pixels to arcsec.
 """
@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
+from report.figures import PAPER_DELTA, PAPER_MAX_ERROR_ARCSEC, PAPER_SIGMA_ARCSEC
+from report.plots import style_axes as _style
 from validation.budget import to_arcsec
-from validation.figures import PAPER_DELTA, PAPER_MAX_ERROR_ARCSEC, PAPER_SIGMA_ARCSEC
-from validation.plots import style_axes as _style
 
 if TYPE_CHECKING:
     from validation.cases import Asymmetry, FixedError, Invariance, MethodError, RandomErrorPoint

@@ -1,12 +1,12 @@
 """The report's sections on the validation cases: each case's table, figure and what it
-says, from the numbers (the paper's experiment: :mod:`validation.narrative`).
+says, from the numbers (the paper's experiment: :mod:`report.narrative`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from validation.report import Heading, Image, Paragraph, Table
+from report.document import Heading, Image, Paragraph, Table
 
 
 def _f(v, digits=3) -> str:
@@ -34,7 +34,9 @@ def _fixed(r) -> list:
                       "that one-pixel structure."),
             Table(("PRNU rms", "max before (\")", "rms before (\")", "max after (\")",
                    "rms after (\")"), rows),
-            Image("fixed_error.png", "error against PRNU, before and after calibration")]
+            Image("fixed_error.png", "error against PRNU, before and after calibration",
+                  "Two panels against the PRNU level: the max and rms error through the "
+                  "lens model, and after calibration with the paper's 2 arcsec.")]
 
 
 def _invariance(r, px) -> list:
@@ -55,7 +57,9 @@ def _invariance(r, px) -> list:
                       "intensity range."),
             Table(("change", "values", "centroid moves (\")", "edge moves (\")"),
                   tuple(rows)),
-            Image("invariance.png", "centroid and edge under symmetric changes")]
+            Image("invariance.png", "centroid and edge under symmetric changes",
+                  "Three panels, the centroid's and the edge method's shifts against the "
+                  "intensity, the gain and the threshold, on a symmetric-log scale.")]
 
 
 def _asymmetry(r, px) -> list:
@@ -77,7 +81,10 @@ def _asymmetry(r, px) -> list:
                       "emitter itself; the truncation and the lens's asymmetry come from "
                       "the rendered sweep."),
             Table(("case", "centroid shift (\")", "rendered (\")"), tuple(rows)),
-            Image("asymmetry.png", "truncation, stray-light gradient, sunspot, lens")]
+            Image("asymmetry.png", "truncation, stray-light gradient, sunspot, lens",
+                  "Four panels of centroid shifts: from truncation at the field's ends, "
+                  "from a background gradient, from a sunspot, and from the lens's own "
+                  "asymmetry.")]
 
 
 def _tolerances(r) -> list:
@@ -171,4 +178,7 @@ def _coupling(r) -> list:
                       "fitted on a checkerboard half of the grid and scored on the other "
                       "half."),
             Table(("", "x", "y", "x, within 0.9 deg", "y, within 0.9 deg"), tuple(rows)),
-            Image("coupling.png", "coupling and the errors after 1-D and 2-D calibration")]
+            Image("coupling.png", "coupling and the errors after 1-D and 2-D calibration",
+                  "Left: how far each channel's reading moves with the other angle. Right: "
+                  "each angle's worst error after the one-axis and the two-axis "
+                  "calibration.")]

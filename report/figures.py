@@ -2,7 +2,7 @@
 
 Each function takes result objects (:mod:`validation.cases`, :mod:`validation.experiment`)
 or plain arrays and returns a :class:`matplotlib.figure.Figure` built directly (never
-``pyplot``); save it with :func:`validation.plots.save_figure`. Positions inside the results
+``pyplot``); save it with :func:`report.plots.save_figure`. Positions inside the results
 are in pixels; ``pixel_angle_arcsec`` (pitch / focal length, 57.75" in the paper) converts
 them to arcsec.
 """
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
-from validation.plots import style_axes as _style
+from report.plots import style_axes as _style
 
 if TYPE_CHECKING:
     from validation.experiment import Experiment

@@ -2,16 +2,16 @@
 the experiment, the estimators beyond the paper, the sensor Monte Carlo.
 
 Statements that compare are computed (``_cmp``, ``_where``), so the text follows the
-results. The validation cases' sections: :mod:`validation.narrative_cases`.
+results. The validation cases' sections: :mod:`report.narrative_cases`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from validation.narrative_cases import case_sections
-from validation.report import Heading, Image, Paragraph, Table
-from validation.unknowns_report import section as unknowns_section
+from report.document import Heading, Image, Paragraph, Table
+from report.narrative_cases import case_sections
+from report.unknowns import section as unknowns_section
 from validation.unknowns_score import HEADLINE
 
 
@@ -238,8 +238,12 @@ def _random(r, m) -> list:
                   f"bound {_f(m['physical_crlb_arcsec'])}\")."),
         Table(("model", "delta", "angle (deg)", "K", "n", "A", "sigma (\")", "A6 (\")",
                "exact (\")", "CRLB (\")", "efficiency"), rows),
-        Image("sigma_vs_delta.png", "sigma against delta, with eq. 4, A6 and the bound"),
-        Image("efficiency.png", "efficiency = (bound / sigma)^2"),
+        Image("sigma_vs_delta.png", "sigma against delta, with eq. 4, A6 and the bound",
+              "Log-log plot of the measured random sigma against delta, with the lines of "
+              "eq. 4, A6 and the Cramer-Rao bound and the paper's 0.4 arcsec marked."),
+        Image("efficiency.png", "efficiency = (bound / sigma)^2",
+              "The centroid's efficiency at each fixed angle, one series per noise model "
+              "and delta, with error bars and the bound at 1."),
     ]
 
 
@@ -254,7 +258,9 @@ def _method(r, m) -> list:
                       f"experiment's is: at its 10 % the S-curve is {_f(m['s_curve_pp_arcsec'])}\" "
                       "peak to peak, which 5' segments cannot follow."),
             Table(("threshold", "peak to peak (\")", "peak to peak (px)"), rows),
-            Image("s_curve.png", "S-curve for several fixed thresholds")]
+            Image("s_curve.png", "S-curve for several fixed thresholds",
+                  "The centroid's error against the position within one pixel, one curve "
+                  "per threshold, peak to peak in the legend.")]
 
 
 def _experiment(r, m) -> list:
@@ -285,10 +291,19 @@ def _experiment(r, m) -> list:
                    "3 sigma random", "3 sigma random, whole images",
                    "systematic rms, whole field", "worst at (deg)"), rows),
             Image("error_by_estimator.png", "calibrated error over the whole field, by "
-                  "estimator"),
-            Image("fig4_output_5arcmin.png", "output against angle over 5' (Fig. 4)"),
-            Image("fig5_output_60arcsec.png", "output against angle over 60\" (Fig. 5)"),
-            Image("error_vs_angle.png", "error against angle before and after calibration")]
+                  "estimator",
+                  "One panel per estimator: the calibrated error of every realization "
+                  "against the stage angle, truncated zones shaded, the paper's 2 arcsec "
+                  "dashed."),
+            Image("fig4_output_5arcmin.png", "output against angle over 5' (Fig. 4)",
+                  "The calibrated output against the true angle over a 5 arcmin window, "
+                  "every realization a point, beside the ideal line."),
+            Image("fig5_output_60arcsec.png", "output against angle over 60\" (Fig. 5)",
+                  "The output against the true angle over a 60 arcsec window, and below it "
+                  "the residual, output minus truth."),
+            Image("error_vs_angle.png", "error against angle before and after calibration",
+                  "Two panels over the field: the error through the lens model, and the "
+                  "error after calibration with the paper's 2 arcsec; truncation shaded.")]
 
 
 def _beyond(r, m) -> list:
@@ -359,4 +374,7 @@ def _monte_carlo(r, m) -> list:
             Table(("estimator", "sensors", "max error p50", "max error p95", "worst sensor",
                    "max, whole images p50", "3 sigma p50", "3 sigma p95"), rows),
             Image("sensor_monte_carlo.png", "calibrated max error and random 3 sigma over "
-                  "sensors")]
+                  "sensors",
+                  "Two histograms over independent sensors, one step line per estimator: "
+                  "the calibrated max error and the random 3 sigma, the paper's figures "
+                  "dashed.")]

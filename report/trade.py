@@ -2,7 +2,7 @@
 of calibrated error against field of view, and the analytic-against-render comparison.
 
 Rows are plain dicts (one per point and fidelity, as in ``results.csv``); figures are
-built with :class:`matplotlib.figure.Figure` and saved with :func:`validation.plots.save_figure`.
+built with :class:`matplotlib.figure.Figure` and saved with :func:`report.plots.save_figure`.
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from validation.plots import save_figure
-from validation.report import Heading, Image, Paragraph, Table, to_html, to_markdown
+from report.document import Heading, Image, Paragraph, Table, literal, to_html, to_markdown
+from report.plots import save_figure
 from validation.summary import PAPER_ROWS
+from validation.trade import pareto_front
 
 #: The figures plotted against each varied parameter: (key, label).
 PLOTTED = (
@@ -106,17 +107,6 @@ def _mark_undefined(ax, x, y) -> None:
         ax.plot(x[bad], np.full(bad.sum(), 0.03), "x", color="C3", markersize=7,
                 transform=ax.get_xaxis_transform(), clip_on=False,
                 label="undefined or infinite (see the notes)")
-
-
-def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
-    """Indices of the points no other beats on both counts (wider field, smaller error),
-    ordered by field of view."""
-    fov, error = np.asarray(fov, float), np.asarray(error, float)
-    ok = np.flatnonzero(np.isfinite(fov) & np.isfinite(error))
-    front = [i for i in ok if not any(
-        fov[j] >= fov[i] and error[j] <= error[i] and (fov[j] > fov[i] or error[j] < error[i])
-        for j in ok)]
-    return np.asarray(sorted(front, key=lambda i: fov[i]), dtype=int)
 
 
 def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcsec",
@@ -213,7 +203,7 @@ def _problems(rows: list[dict], keys: tuple[str, ...]) -> list:
                       "results.csv's `error` and `note` columns."),
             Table(("point", "fidelity", *keys, "what"),
                   tuple((str(r["point"]), r["fidelity"], *(_fmt(r[k]) for k in keys),
-                         r.get("error") or r.get("note")) for r in bad))]
+                         literal(r.get("error") or r.get("note"))) for r in bad))]
 
 
 def base_label(plan) -> str:
@@ -264,12 +254,12 @@ def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: i
     study = plan.study
     fids = sorted({r["fidelity"] for r in rows})
     blocks: list = [
-        Heading(f"sunstrip trade: {plan.source.name}", 1),
+        Heading(f"sunstrip trade: {literal(plan.source.name)}", 1),
         Paragraph(f"Base scene `{study.base}`, {len(plan.points)} points "
                   f"({study.combine} of {', '.join(f'`{k}`' for k in keys)}), fidelity "
                   f"{' and '.join(fids)}; {computed} computed, {cached} read from the cache"
                   f"{f', **{failed} failed**' if failed else ''}, {wall_s:.1f} s. "
-                  f"{study.description}".strip()),
+                  f"{literal(study.description)}".strip()),
         Paragraph("Each point: a calibration sweep of "
                   f"{study.settings.sweep_count} angles over the point's field and a test "
                   "sweep between them (the paper's experiment, piecewise-linear calibration "
@@ -297,13 +287,16 @@ def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: i
     save_figure(pareto_figure(rows, base_label=label), out / "pareto.png")
     blocks.append(Image("pareto.png", "Calibrated maximum error (whole field) against the "
                         "field of view; the Pareto front joins the points no other beats on "
-                        f"both; the star is {label}, the cross the paper's claim."))
+                        f"both; the star is {label}, the cross the paper's claim.",
+                        "Log-scale scatter of the calibrated maximum error against the field "
+                        "of view, per fidelity, with the Pareto front as a line."))
     blocks.append(Heading("Figures against each parameter", 2))
     for key in keys:
         name = f"vs_{_slug(key)}.png"
         save_figure(parameter_figure(rows, key, keys), out / name)
         blocks.append(Image(name, f"Every figure against {key} (dashed: analytic, solid: "
-                            "render; one curve per value of the other parameters)."))
+                            "render; one curve per value of the other parameters).",
+                            f"Ten small plots, one per figure of merit, each against {key}."))
     blocks.append(Heading("Analytic against render", 2))
     blocks += comparison_blocks(rows, keys)
-    return to_markdown(blocks), to_html(blocks, f"sunstrip trade: {plan.source.name}")
+    return to_markdown(blocks), to_html(blocks, f"sunstrip trade: {plan.source.name}", out)
