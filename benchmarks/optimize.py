@@ -103,10 +103,10 @@ def main(argv=None) -> int:
         search_s = time.perf_counter() - t0
         summary = run.summary
         best = summary["best"]
-        best_row = None
-        if best:
-            with open(tmp / "search" / "trials.csv", newline="") as f:
-                best_row = next(r for r in csv.DictReader(f) if r["trial"] == str(best["trial"]))
+        with open(tmp / "search" / "trials.csv", newline="") as f:
+            rendered = [r for r in csv.DictReader(f) if r["promoted"] == "True"]
+        best_row = next((r for r in rendered if best and r["trial"] == str(best["trial"])),
+                        None)
         grid_path = tmp / "grid.toml"
         grid_path.write_text(grid_study(plan, grid_axes(plan, LEVELS)))
         trade_plan = plan_study(grid_path)
@@ -145,6 +145,13 @@ def main(argv=None) -> int:
                   f"{float(best_row['render_' + c.figure]):>14.3f}"
                   f"{(f'{g_render[2][c.figure]:.3f}' if g_render else ''):>14}")
     print(f"{'wall time (s)':<44}{search_s:>14.1f}{grid_s:>14.1f}")
+    figures = [obj, *dict.fromkeys(c.figure for c in plan.study.constraints)]
+    print("the search's rendered trials, analytic -> render: "
+          + ", ".join(figures) + ", feasible (render)")
+    for row in sorted(rendered, key=lambda r: int(r["trial"])):
+        print(f"  trial {row['trial']:>4}: " + ", ".join(
+            f"{float(row['analytic_' + k]):.3f} -> {float(row['render_' + k]):.3f}"
+            for k in figures) + f", {row['feasible_render']}")
     if best:
         print("best design: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else
                                           f"{k} = {v}" for k, v in best["params"].items()))

@@ -27,6 +27,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from detector.cti import CtiModel
 from scenes.schema import Ccd, Detector
 
 PLANCK_J_S = 6.62607015e-34
@@ -232,6 +233,8 @@ class Conversion:
     read_var_dn2 : (sigma_r / g)^2
     paper_sigma : relative sigma of the paper's white noise, or None (physical model)
     poisson : exact Poisson shot noise instead of its Gaussian approximation
+    cti : the readout's charge transfer (:mod:`detector.cti`), or None: a perfect one
+        (radiation ageing sets it: :func:`detector.ageing.aged_conversion`)
     """
 
     response_dn: np.ndarray
@@ -243,6 +246,7 @@ class Conversion:
     read_var_dn2: float
     paper_sigma: float | None
     poisson: bool
+    cti: CtiModel | None = None
 
 
 def conversion(detector: Detector, ccd: Ccd, wavelength_nm: float,

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from detector.cti import transfer_dn
 from detector.model import Conversion, digitise, noise_sigma_dn, signal_dn
 
 FRAME_BLOCK = 256
@@ -129,7 +130,7 @@ def expose_block(irradiance: np.ndarray, conv: Conversion, *, noise_seed: int, b
         out = (np.empty((n, realizations, n_pix), np.uint32),
                np.empty((n, realizations, n_pix), np.uint8))
     dn, flags = out
-    signal = signal_dn(irradiance, conv)
+    signal = transfer_dn(signal_dn(irradiance, conv), conv.cti, conv.gain_e_per_dn)
     sigma = noise_sigma_dn(signal, conv)
     level0 = signal + np.float32(conv.bias_dn + 0.5)
     z = np.empty((FRAME_BLOCK, n_pix), np.float32)

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from render.quadrature import DiscGrid, disc_grid
+from render.quadrature import DiscGrid, disc_grid, limb_chords
 from render.sun import disc_direction, disc_point
 from render.variant import mitsuba
 from scenes.load import SceneError
@@ -67,12 +67,15 @@ def disc_weight(disc):
 
 
 def spot_gap(disc) -> dict:
-    """The sunspot as :func:`render.quadrature.disc_grid` takes it (nothing without one).
+    """The sunspot, or the occulting limb, as :func:`render.quadrature.disc_grid` takes
+    it (nothing without either).
 
     The spot is the disc (p_x - offset)^2 + p_y^2 < area fraction (its radius in disc
     radii is the square root of its area fraction): ``gap`` maps p_x to the half-width
     in p_y of its dark chord, ``gap_ends`` are the p_x where that chord opens and closes.
     """
+    if disc.occult_radius > 0:
+        return {"hidden": limb_chords(disc.occult_centre, disc.occult_radius)}
     if disc.spot_area <= 0:
         return {}
     radius = float(np.sqrt(disc.spot_area))

@@ -11,6 +11,7 @@ ray is ever drawn outside the disc, and no discontinuity lies inside the domain)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -91,9 +92,10 @@ def chord_measure(weight: Callable[[np.ndarray, np.ndarray], np.ndarray], psi: n
         zero where the disc is dark (a sunspot).
     psi : (J,) array
         Where (rad).
-    gap : (J,) array, optional
+    gap : (J,) array, or a tuple (lo, hi) of (J,) arrays, optional
         Half-width in v of a dark stretch centred on v = 0 (a sunspot on the measuring
-        axis); the measure is discretised on each side of it.
+        axis), or the dark stretch [lo, hi] itself (the part of the chord behind an
+        occulting limb); the measure is discretised on each side of it.
 
     Returns
     -------
@@ -107,17 +109,22 @@ def chord_measure(weight: Callable[[np.ndarray, np.ndarray], np.ndarray], psi: n
     (powers of a square root in v); with v = sin phi each panel's integrand is smooth in
     phi, so ``FINE_POINTS`` Gauss-Legendre points per panel give its moments to rounding.
     """
-    gap = np.zeros_like(psi) if gap is None else np.clip(gap, 0.0, 1.0)
+    if isinstance(gap, tuple):                              # (lo, hi): any dark stretch
+        lo, hi = (np.clip(g, -1.0, 1.0)[:, None] for g in gap)
+        hi = np.maximum(hi, lo)
+    else:
+        g = (np.zeros_like(psi) if gap is None else np.clip(gap, 0.0, 1.0))[:, None]
+        lo, hi = -g, g
     t, tw = gauss_legendre(FINE_POINTS, 0.0, 1.0)
-    edge = np.arcsin(gap)[:, None]
-    half = 0.5 * np.pi - edge                               # each panel's length in phi
-    phi = np.concatenate([-(edge + t * half), edge + t * half], axis=1)
-    dphi = np.concatenate([tw * half, tw * half], axis=1)
+    edge_lo, edge_hi = -np.arcsin(lo), np.arcsin(hi)
+    half_lo, half_hi = 0.5 * np.pi - edge_lo, 0.5 * np.pi - edge_hi   # panels' lengths in phi
+    phi = np.concatenate([-(edge_lo + t * half_lo), edge_hi + t * half_hi], axis=1)
+    dphi = np.concatenate([tw * half_lo, tw * half_hi], axis=1)
     v = np.sin(phi)
     c = np.cos(psi)[:, None]
     w = weight(np.broadcast_to(np.sin(psi)[:, None], v.shape), v * c) * c * c \
         * np.cos(phi) * dphi
-    return v, np.where(np.abs(v) >= gap[:, None], w, 0.0)
+    return v, np.where((v <= lo) | (v >= hi), w, 0.0)
 
 
 def chord_rules(weight, psi: np.ndarray, n: int, gap: np.ndarray | None = None
@@ -196,11 +203,13 @@ class DiscGrid:
 
 def disc_grid(weight, aperture_nodes: int, chord_nodes: int, steps: int,
               gap: Callable[[np.ndarray], np.ndarray] | None = None,
-              gap_ends: tuple[float, ...] = ()) -> DiscGrid:
+              gap_ends: tuple[float, ...] = (), hidden=None) -> DiscGrid:
     """The grid for a disc of known ``weight`` (see :func:`chord_measure`).
 
     ``gap(p_x)``, if given, is the dark half-width in p_y at p_x (a sunspot), and
-    ``gap_ends`` the p_x where it opens and closes.
+    ``gap_ends`` the p_x where it opens and closes. ``hidden``, if given instead, is
+    ``(of_psi, kinks)``: ``of_psi(psi)`` the dark stretch (lo, hi) in v of each chord
+    (an occulting limb) and ``kinks`` the p_x where the chords' dark share has a kink.
     """
     a, aw = gauss_legendre(aperture_nodes, -1.0, 1.0)
     psi = disc_steps(steps)
@@ -210,7 +219,40 @@ def disc_grid(weight, aperture_nodes: int, chord_nodes: int, steps: int,
         return np.where(c > 0, gap(np.sin(at)) / np.where(c > 0, c, 1.0), 0.0)
 
     gaps = None if gap is None else gap_of_psi
+    if hidden is not None:
+        gaps, gap_ends = hidden
     v, vw = chord_rules(weight, psi, chord_nodes, None if gaps is None else gaps(psi))
     return DiscGrid(a=a, a_weight=aw, psi=psi, v=v, v_weight=vw,
                     step_scale=step_scales(weight, psi, gaps,
                                            [np.arcsin(np.clip(e, -1, 1)) for e in gap_ends]))
+
+
+def limb_chords(centre: tuple[float, float], radius: float):
+    """:func:`disc_grid`'s ``hidden`` for an occulting circle (disc radii).
+
+    Notes
+    -----
+    The chord at psi, p = (sin psi, v cos psi), is inside the circle |p - C| < rho where
+    v cos psi lies within C_y -+ h, h = sqrt(rho^2 - (sin psi - C_x)^2). Its dark share
+    has kinks where the circle crosses the limb, p = a u +- sqrt(1 - a^2) u_perp (u =
+    C / |C|, a = (1 + |C|^2 - rho^2) / (2 |C|)), and where a chord touches the circle,
+    p_x = C_x -+ rho.
+    """
+    cx, cy = centre
+
+    def of_psi(at):
+        c = np.cos(at)
+        h2 = radius * radius - (np.sin(at) - cx) ** 2
+        h = np.sqrt(np.clip(h2, 0.0, None))
+        live = (c > 0) & (h2 > 0)
+        safe = np.where(c > 0, c, 1.0)
+        return (np.where(live, (cy - h) / safe, 0.0), np.where(live, (cy + h) / safe, 0.0))
+
+    kinks = [x for x in (cx - radius, cx + radius) if -1 < x < 1]
+    dist = math.hypot(cx, cy)
+    if dist > 0:
+        a = (1 + (dist - radius) * (dist + radius)) / (2 * dist)
+        if abs(a) < 1:
+            ux, uy = cx / dist, cy / dist
+            kinks += [a * ux - s * math.sqrt(1 - a * a) * uy for s in (-1, 1)]
+    return of_psi, tuple(kinks)

@@ -25,7 +25,8 @@ class BandTracer:
     """Renders band strips: E_eff = sum_k w_k E_k (W m^-2 nm^-1, equivalent at the
     reference wavelength, see :func:`scenes.spectra.band_samples`)."""
 
-    def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None):
+    def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None,
+                 occultation: tuple | None = None):
         spec, sun = scene.spectrum, scene.sun
         lam, scale, weight = band_samples(spec.start_nm, spec.stop_nm, spec.samples,
                                           sun.wavelength_nm, scene.detector.band_width_nm,
@@ -38,8 +39,8 @@ class BandTracer:
         self.tracers = [StripTracer(replace(scene, {
             "sun.wavelength_nm": float(w), "ccd.focus_wavelength_nm": focus,
             **self._irradiance(scene, float(s))}, source="band sample"),
-            spp=per, seed=seed + 7919 * (k + 1)) for k, (w, s) in enumerate(zip(lam, scale,
-                                                                               strict=True))]
+            spp=per, seed=seed + 7919 * (k + 1), occultation=occultation)
+            for k, (w, s) in enumerate(zip(lam, scale, strict=True))]
 
     @staticmethod
     def _irradiance(scene: Scene, scale: float) -> dict:

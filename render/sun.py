@@ -37,6 +37,9 @@ class DiscModel:
     central_radiance: float
     spot_area: float = 0.0
     spot_offset: float = 0.0   # in disc radii along e1 (the image is inverted: -offset)
+    #: the Earth's limb: a circle (centre along e1, e2; radius), disc radii; 0: none
+    occult_centre: tuple[float, float] = (0.0, 0.0)
+    occult_radius: float = 0.0
 
     @property
     def tan_radius(self) -> float:
@@ -54,10 +57,27 @@ def disc_model(scene: Scene) -> DiscModel:
                                spot_offset=-sun.sunspot_offset)
 
 
+def occulted(model: DiscModel, centre: tuple[float, float], radius: float) -> DiscModel:
+    """The disc with the part behind the Earth's limb dark: the limb a circle of ``radius``
+    about ``centre`` (the sky's tangent-plane coordinates along e1, e2), in disc radii
+    (:class:`scenes.orbit.Occultation`). A sunspot besides is refused."""
+    if model.spot_area > 0:
+        raise ValueError("sun.sunspot_area_fraction: a sunspot and an occulting limb "
+                         "together are not supported")
+    if not radius > 0:
+        raise ValueError(f"occulting limb: radius {radius} disc radii (must be > 0)")
+    return dataclasses.replace(model, occult_centre=(float(centre[0]), float(centre[1])),
+                               occult_radius=float(radius))
+
+
 def _spotted(model: DiscModel, px, py, radiance):
-    """Radiance with the model's dark spot (a disc of area fraction f) cut out."""
+    """Radiance with the model's dark spot (a disc of area fraction f) and whatever lies
+    behind its occulting limb cut out."""
     import drjit as dr
 
+    if model.occult_radius > 0:
+        dx, dy = px - model.occult_centre[0], py - model.occult_centre[1]
+        radiance = dr.select(dx * dx + dy * dy < model.occult_radius**2, 0.0, radiance)
     if model.spot_area <= 0:
         return radiance
     dx = px - model.spot_offset
@@ -108,6 +128,19 @@ def sun_frames(stage_angle_rad, cross_angle_rad=0.0, channel: str = "x") -> np.n
     e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
     e2 = np.cross(c, e1)
     return np.concatenate([c, e1, e2], axis=1)
+
+
+def earth_position(frames: np.ndarray, earth_head: np.ndarray) -> np.ndarray:
+    """The Earth's centre's direction about the Sun's centre in each frame's tangent
+    basis, (n, 2) unit vectors along (e1, e2).
+
+    ``frames`` are :func:`sun_frames`' rows, ``earth_head`` (n, 3) the Earth's centre in
+    the same (channel's) frame: its component normal to c, normalised.
+    """
+    c, e1, e2 = frames[:, 0:3], frames[:, 3:6], frames[:, 6:9]
+    u = earth_head - np.sum(earth_head * c, axis=1, keepdims=True) * c
+    comp = np.stack([np.sum(u * e1, axis=1), np.sum(u * e2, axis=1)], axis=1)
+    return comp / np.linalg.norm(comp, axis=1, keepdims=True)
 
 
 def limb_radiance(model: DiscModel, mu2):

@@ -18,13 +18,15 @@ from render.tracer import StripTracer
 from scenes.schema import Scene
 
 
-def make_tracer(scene: Scene):
-    """The scene's tracer: monochrome, or one per wavelength sample for a band."""
+def make_tracer(scene: Scene, occultation: tuple | None = None):
+    """The scene's tracer: monochrome, or one per wavelength sample for a band; with
+    ``occultation`` (centre, radius), the Earth's limb across the disc
+    (:func:`render.sun.occulted`)."""
     if scene.spectrum.kind == "band":
         from render.spectral import BandTracer
 
-        return BandTracer(scene)
-    return StripTracer(scene)
+        return BandTracer(scene, occultation=occultation)
+    return StripTracer(scene, occultation=occultation)
 
 
 def batch_slices(n_frames: int, batch_frames: int) -> list[slice]:

@@ -34,7 +34,7 @@ from render.lens import (
     lens_mesh,
 )
 from render.stray import earth_constants, earth_paths, face_programs, stray_needs_rng
-from render.sun import DiscModel, disc_model, sample_disc, sun_frames
+from render.sun import DiscModel, disc_model, occulted, sample_disc, sun_frames
 from render.variant import mitsuba
 from scenes.schema import Scene
 
@@ -102,14 +102,21 @@ class StripTracer:
     integrator : {"deterministic", "stochastic"}, optional
         How the image is integrated (default ``scene.render.integrator``): on the
         structured grid of :class:`render.grid.GridImage`, or by the Monte Carlo paths.
+    occultation : (centre, radius), optional
+        The Earth's limb across the disc (:func:`render.sun.occulted`): the part of the
+        disc behind it sends no light.
     """
 
     def __init__(self, scene: Scene, spp: int | None = None, seed: int | None = None,
-                 segments: int | None = None, integrator: str | None = None):
+                 segments: int | None = None, integrator: str | None = None,
+                 occultation: tuple | None = None):
         mi = mitsuba()
         spp = spp or scene.render.spp
+        disc = disc_model(scene)
+        if occultation is not None:
+            disc = occulted(disc, *occultation)
         self.setup = TracerSetup(
-            geom=lens_geometry(scene, segments), disc=disc_model(scene),
+            geom=lens_geometry(scene, segments), disc=disc,
             index=scene.operating_index_at(scene.sun.wavelength_nm), n_pixels=scene.ccd.n_pixels,
             pitch_mm=scene.operating_pitch_um * 1e-3, paths_per_frame=spp * scene.ccd.n_pixels,
             seed=scene.render.seed if seed is None else seed,

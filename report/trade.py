@@ -109,6 +109,10 @@ def _mark_undefined(ax, x, y) -> None:
                 label="undefined or infinite (see the notes)")
 
 
+#: The noise of an error figure, where the point records one (the front allows for it).
+SPREADS = {"calibrated_max_error_arcsec": "calibrated_max_error_spread_arcsec"}
+
+
 def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcsec",
                   base_label: str = "the base scene") -> Figure:
     """Calibrated error against field of view, the Pareto front, the base design marked
@@ -119,9 +123,14 @@ def pareto_figure(rows: list[dict], error_key: str = "calibrated_max_error_arcse
         sel = [r for r in rows if r["fidelity"] == fid]
         fov = np.array([_num(r["fov_deg"]) for r in sel])
         err = np.array([_num(r[error_key]) for r in sel])
-        ax.plot(fov, err, "o", alpha=0.5, label=f"{fid}: points")
+        spread = np.array([_num(r.get(SPREADS.get(error_key, ""), math.nan)) for r in sel])
+        if np.isfinite(spread).any():  # the max error's scatter over the realizations
+            ax.errorbar(fov, err, yerr=np.nan_to_num(spread), fmt="o", alpha=0.5,
+                        label=f"{fid}: points (bars: the max error's spread)")
+        else:
+            ax.plot(fov, err, "o", alpha=0.5, label=f"{fid}: points")
         _mark_undefined(ax, fov, err)
-        front = pareto_front(fov, err)
+        front = pareto_front(fov, err, spread)
         if front.size:
             ax.plot(fov[front], err[front], STYLE.get(fid, "-"), label=f"{fid}: Pareto front")
         base = [i for i, r in enumerate(sel) if "base design" in r["role"]]
@@ -286,8 +295,11 @@ def build_report(out: Path, plan, rows, *, computed: int, cached: int, failed: i
     label = base_label(plan)
     save_figure(pareto_figure(rows, base_label=label), out / "pareto.png")
     blocks.append(Image("pareto.png", "Calibrated maximum error (whole field) against the "
-                        "field of view; the Pareto front joins the points no other beats on "
-                        f"both; the star is {label}, the cross the paper's claim.",
+                        "field of view; the bars are each point's spread (half the range of "
+                        "the max error over the realizations taken one at a time); the "
+                        "Pareto front joins the points no other beats on both counts by "
+                        f"more than the two spreads; the star is {label}, the cross the "
+                        "paper's claim.",
                         "Log-scale scatter of the calibrated maximum error against the field "
                         "of view, per fidelity, with the Pareto front as a line."))
     blocks.append(Heading("Figures against each parameter", 2))

@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import Field, computed_field, model_validator
 
 from scenes import optics, sun, thermal
+from scenes.ageing import Ageing
 from scenes.assembly import Misalignment, Tolerances
 from scenes.ccd_pattern import PrnuPattern
 from scenes.conditions import Source, Thermal
@@ -40,6 +41,10 @@ class Lens(_Frozen):
     ext_index: float = Field(1.0, ge=1.0, lt=1.1, description="index of the surrounding medium")
     melt_index_offset: float = Field(0.0, ge=-0.01, le=0.01, description="the melt's n_d "
                                      "minus the catalogue's; R = f (n - 1) at the melt's n")
+    glass_grade: Literal["N-BK7", "BK7G18"] = Field(
+        "N-BK7", description="the melt's radiation grade: N-BK7, or SCHOTT's cerium-"
+        "stabilised BK7G18 (only its darkening: the index stays N-BK7's, any offset goes "
+        "in melt_index_offset; docs/ageing.md)")
 
     @computed_field
     @cached_property
@@ -311,6 +316,7 @@ class Scene(_Frozen):
     source: Source = Source()
     thermal: Thermal = Thermal()
     tolerances: Tolerances = Tolerances()
+    ageing: Ageing = Ageing()
 
     @computed_field
     @cached_property

@@ -748,6 +748,29 @@ def coupling(
 
 @app.command()
 @_guarded
+def mission(
+    scene: Annotated[Path, typer.Argument(help="a scene file with a [mission] section")],
+    out: Annotated[Path, typer.Option("--out", help="directory for summary.json, the "
+                                      "series, the report and its figures")],
+    cal: Annotated[Path, typer.Option(help="the ground calibration (sunstrip calibrate, "
+                                      "on exposed strips)")],
+    force: Annotated[bool, typer.Option(
+        help="use a --cal of another design all the same")] = False,
+):
+    """The sensor along its orbit: eclipses with the penumbra rendered, the calibrated
+    error along the orbit, against the disc's visible fraction and over the field."""
+    from sunstrip.mission_job import run_mission
+
+    summary = run_mission(scene, out, cal, force=force,
+                          say=lambda line: console.print(line, markup=False))
+    w = summary["whole_sun"]
+    out_console.print(f"whole Sun: {w['valid']}/{w['strips']} strips, error "
+                      + (f"{w['mean_arcsec']:.3f}\" mean, {w['rms_arcsec']:.3f}\" rms"
+                         if w["valid"] else "n/a"))
+
+
+@app.command()
+@_guarded
 def export(
     run_dir: Annotated[Path, typer.Argument(help="an exposed run directory")],
     fmt: Annotated[str, typer.Option("--format", help="netcdf (CF-1.10, netCDF4), fits, or "

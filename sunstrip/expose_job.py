@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from detector.model import conversion
+from detector.ageing import aged_conversion
 from detector.noise import FRAME_BLOCK, expose_block
 from scenes.load import SceneError, detector_hash, scene_from_dict, scene_inputs
 from scenes.schema import Scene
@@ -92,7 +92,8 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
         m = ds.manifest
         scene = _scene(m.resolved_scene, detector, detector_source)
         channels = ccd_channels(scene)
-        convs = [conversion(scene.operating_detector, scene.ccd, scene.sun.wavelength_nm, channel=c)
+        convs = [aged_conversion(scene.operating_detector, scene.ccd, scene.lens,
+                                 scene.sun.wavelength_nm, scene.ageing, channel=c)
                  for c in range(len(channels))]
         dtype = dn_dtype(scene.detector.adc_bits)
         _check_room(out, m.n_frames * realizations * m.n_pixels * len(channels)

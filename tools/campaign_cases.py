@@ -1,118 +1,16 @@
-"""The cases of tools/fault_campaign.py: the workspace they run in, and one generator per
-kind of fault, each a list of :class:`Case` made from the workspace's own files (so a
+"""The in-process cases of tools/fault_campaign.py, one generator per kind of fault, each
+a list of :class:`~campaign_workspace.Case` made from the workspace's own files (so that a
 new file in a store is a new case without an edit here)."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
-import signal
-import subprocess
-import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SEGMENT = ["--segment-arcmin", "20"]
-SMALL = ["--spp", "4", "--angles-deg", "-1:1:5"]
-
-
-@dataclass
-class Case:
-    """One command against the workspace and what it may do.
-
-    ``expect``: "refuse" (exit 2 required), "ok" (exit 0 required) or "any" (either,
-    judged on tracebacks, hangs, data loss and messages alone); ``allowed``: paths
-    (relative to the workspace) an exit 0 may write; ``prepare(work, case_dir)`` makes
-    the case's damaged copy; ``cleanup(work)`` removes it.
-    """
-
-    kind: str
-    name: str
-    args: list[str]
-    expect: str = "any"
-    allowed: tuple[str, ...] = ()
-    prepare: Callable[[Path, Path], None] | None = None
-    cleanup: Callable[[Path], None] | None = None
-    child: bool = False
-    signal_after_s: float | None = None
-    signal: int = signal.SIGTERM
-    fsize_limit: int | None = None
-    tags: dict = field(default_factory=dict)
-
-
-def _cli(work: Path, *args: str) -> None:
-    done = subprocess.run([sys.executable, "-m", "sunstrip.cli", *args], cwd=work,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
-                          text=True)
-    if done.returncode:
-        raise SystemExit(f"workspace: sunstrip {' '.join(args)} failed:\n{done.stdout}"
-                         f"{done.stderr}")
-
-
-def build_workspace(work: Path) -> Path:
-    """d (feng1987_mono, 21 angles, exposed x4) and its calibration c.json; t, d's
-    held-out sweep (exposed, another seed); m.json, d's error model; o, another design
-    (100 pixels) and its calibration co.json; xy, a two-axis render; big, a longer sweep
-    for the interruptions; scene.toml and study.toml."""
-    work.mkdir(parents=True, exist_ok=True)
-    if (work / "m.json").exists():
-        return work
-    preset = (ROOT / "scenes" / "feng1987_mono.toml").read_text()
-    (work / "scene.toml").write_text(preset)
-    (work / "o.toml").write_text(preset.replace("n_pixels = 150", "n_pixels = 100"))
-    (work / "study.toml").write_text(
-        'base = "feng1987_mono"\ncombine = "product"\n\n[vary]\n'
-        '"ccd.pitch_um" = [20.0, 27.0]\n\n[settings]\nsweep_count = 41\n'
-        'realizations = 20\nsweep_realizations = 2\n')
-    steps = [
-        ["render", "feng1987_mono", "--out", "d", "--spp", "4", "--angles-deg", "-1:1:21"],
-        ["render", "feng1987_mono", "--out", "t", "--spp", "4", "--angles-deg",
-         "-0.95:0.95:20"],
-        ["render", "o.toml", "--out", "o", "--spp", "4", "--angles-deg", "-0.5:0.5:21"],
-        ["render", "feng1987_2axis", "--out", "xy", "--spp", "4", "--angles-deg", "-1:1:9"],
-        ["render", "feng1987_mono", "--out", "big", "--spp", "16", "--angles-deg",
-         "-1.2:1.2:2401"],
-        ["expose", "d", "--realizations", "4", "--seed", "1"],
-        ["expose", "t", "--realizations", "4", "--seed", "2"],
-        ["expose", "o", "--realizations", "2"],
-        ["expose", "big", "--realizations", "2"],
-        ["calibrate", "d", "--out", "c.json", *SEGMENT],
-        ["calibrate", "o", "--out", "co.json", *SEGMENT],
-        ["error-model", "d", "--cal", "c.json", "--test", "t", "--out", "m.json", "--force"],
-    ]
-    for args in steps:
-        _cli(work, *args)
-    (work / PRISTINE).mkdir()
-    for name in RESTORED:
-        shutil.copy2(work / name, work / PRISTINE / name)
-    os.symlink("t/manifest.json", work / "link_manifest")
-    os.symlink("t", work / "link_dir")
-    return work
-
-
-PRISTINE = ".pristine"
-"""Where the workspace keeps copies of the user's files a case may replace."""
-RESTORED = ("c.json", "m.json", "study.toml")
-
-
-def restore(work: Path) -> None:
-    """Put back any of :data:`RESTORED` a case replaced (legitimately: an old output)."""
-    for name in RESTORED:
-        kept = work / PRISTINE / name
-        if not (work / name).is_file() or (work / name).read_bytes() != kept.read_bytes():
-            if (work / name).is_dir():
-                shutil.rmtree(work / name)
-            shutil.copy2(kept, work / name)
-
-
-def _files(root: Path) -> list[str]:
-    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*")
-                  if p.is_file() and p.name != ".lock")
-
+from campaign_workspace import SEGMENT, SMALL, Case, copy_dataset, data_files, remove_case
 
 # -- kind: targets (an output path into data) ------------------------------------------
 
@@ -130,7 +28,7 @@ WRITERS = {
 
 
 def targets(work: Path) -> list[Case]:
-    chunk = next(f for f in _files(work / "t") if f.startswith("exposed.zarr/dn/c"))
+    chunk = next(f for f in data_files(work / "t") if f.startswith("exposed.zarr/dn/c"))
     bad = ["t/manifest.json", "t/frames.exr", "t/exposed.zarr", "t/exposed.zarr/zarr.json",
            "t/exposed.zarr/dn/zarr.json", f"t/{chunk}", "t/.lock", "t", "t/sub/x.json",
            "t/.hidden.json", "c.json", "m.json", "d/manifest.json", "d/frames.exr",
@@ -179,8 +77,6 @@ def _copy_then(damage: Callable[[Path], None]) -> Callable[[Path, Path], None]:
     return prepare
 
 
-def _remove_case(work: Path) -> None:
-    shutil.rmtree(work / "case", ignore_errors=True)
 
 
 def _file_damages(work: Path) -> dict[str, Callable[[Path], None]]:
@@ -220,7 +116,7 @@ def _file_damages(work: Path) -> dict[str, Callable[[Path], None]]:
         return other.is_file() and other.read_bytes() != (work / "d" / rel).read_bytes()
 
     out = {}
-    for rel in _files(work / "d"):
+    for rel in data_files(work / "d"):
         for how, make in (("deleted", delete), ("truncated", truncate), ("emptied", empty),
                           ("bit-flipped", flip), ("a directory", as_dir),
                           ("another dataset's", swap)):
@@ -276,7 +172,7 @@ def damage(work: Path) -> list[Case]:
                 allowed += ("case/d/manifest.json",)  # expose rewrites a layout-1 manifest
             cases.append(Case("damage", f"{reader} on {what}", list(args), expect=expect,
                               allowed=allowed, prepare=_copy_then(hurt),
-                              cleanup=_remove_case))
+                              cleanup=remove_case))
     return cases
 
 
@@ -334,7 +230,7 @@ def _record_cases(work: Path, name: str, args: list[str], outputs: tuple[str, ..
                 (case_dir / name).write_text(json.dumps(damaged))
             dotted = ".".join(map(str, path))
             cases.append(Case("records", f"{name}: {dotted} {label}", args, expect=expect,
-                              allowed=outputs, prepare=prepare, cleanup=_remove_case))
+                              allowed=outputs, prepare=prepare, cleanup=remove_case))
     return cases
 
 
@@ -379,10 +275,6 @@ ACCEPTED = {("--seed", "0"), ("--threshold", "0"), ("--quantisation-arcsec", "0"
             ("--latency-frames", "0"), ("--mounting-seq", "0")}
 
 
-def _copy_d(work: Path, case_dir: Path) -> None:
-    shutil.rmtree(case_dir, ignore_errors=True)
-    case_dir.mkdir()
-    shutil.copytree(work / "d", case_dir / "d", symlinks=True)
 
 
 def options(work: Path) -> list[Case]:
@@ -397,8 +289,8 @@ def options(work: Path) -> list[Case]:
                     expect = "refuse"
                 cases.append(Case("options", f"{name} {opt} {value!r}",
                                   [*args, opt, value], expect=expect, allowed=allowed,
-                                  prepare=_copy_d if name == "expose" else None,
-                                  cleanup=_remove_case))
+                                  prepare=copy_dataset if name == "expose" else None,
+                                  cleanup=remove_case))
     return cases
 
 
@@ -434,97 +326,5 @@ def scenes(work: Path) -> list[Case]:
             cases.append(Case("scenes", f"line {i + 1} {key}: {label}",
                               ["render", "case/scene.toml", "--out", "case/r", "--spp", "4",
                                "--angles-deg", "-0.5:0.5:3"], expect=expect,
-                              allowed=("case",), prepare=prepare, cleanup=_remove_case))
+                              allowed=("case",), prepare=prepare, cleanup=remove_case))
     return cases
-
-
-# -- kind: signals, disks, locks (child processes) -------------------------------------
-
-def _copy_big(work: Path, case_dir: Path) -> None:
-    shutil.rmtree(case_dir, ignore_errors=True)
-    case_dir.mkdir()
-    shutil.copytree(work / "big", case_dir / "big", symlinks=True)
-
-
-def signals(work: Path) -> list[Case]:
-    cases = []
-    jobs = {
-        "expose": (["expose", "case/big", "--realizations", "64", "--workers", "2"],
-                   _copy_big, ()),
-        "expose serial": (["expose", "case/big", "--realizations", "64", "--workers", "1"],
-                          _copy_big, ()),
-        "render": (["render", "feng1987_mono", "--out", "case/r", "--spp", "64",
-                    "--angles-deg", "-1:1:801"], lambda w, c: c.mkdir(exist_ok=True), ()),
-        "reduce": (["reduce", "case/big", "--out", "case/a.csv"], _copy_big, ()),
-        "calibrate": (["calibrate", "case/big", "--out", "case/c.json"], _copy_big, ()),
-        "trade": (["trade", "study.toml", "--out", "case/tr", "--workers", "2"],
-                  lambda w, c: c.mkdir(exist_ok=True), ()),
-    }
-    for name, (args, prepare, _) in jobs.items():
-        for sig, label in ((signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")):
-            for after in (1.5, 4.0):
-                cases.append(Case("signals", f"{name}: {label} after {after} s", args,
-                                  allowed=("case",), prepare=prepare, cleanup=_remove_case,
-                                  child=True, signal_after_s=after, signal=sig))
-    return cases
-
-
-def disks(work: Path) -> list[Case]:
-    jobs = {
-        "render": (["render", "feng1987_mono", "--out", "case/r", *SMALL], None),
-        "render over d": (["render", "feng1987_mono", "--out", "case/d", "--force", *SMALL],
-                          _copy_d),
-        "expose": (["expose", "case/d", "--realizations", "8"], _copy_d),
-        "calibrate": (["calibrate", "d", "--out", "case/c.json", *SEGMENT], None),
-        "reduce": (["reduce", "d", "--cal", "c.json", "--out", "case/a.csv"], None),
-        "inspect": (["inspect", "d", "--out", "case/figs"], None),
-        "error-model": (["error-model", "d", "--cal", "c.json", "--test", "t", "--force",
-                         "--out", "case/m.json"], None),
-        "trade": (["trade", "study.toml", "--out", "case/tr", "--workers", "1"], None),
-    }
-    cases = []
-    for name, (args, prepare) in jobs.items():
-        for limit in (0, 1024, 65536, 1 << 20):
-            cases.append(Case("disks", f"{name}: files limited to {limit} bytes", args,
-                              allowed=("case",),
-                              prepare=prepare or (lambda w, c: c.mkdir(exist_ok=True)),
-                              cleanup=_remove_case, child=True, fsize_limit=limit))
-    return cases
-
-
-def locks(work: Path) -> list[Case]:
-    """Each command on a dataset whose writer's lock another process holds."""
-    commands = {
-        "expose": ["expose", "case/d"], "render": ["render", "feng1987_mono", "--out",
-                                                   "case/d", "--force", *SMALL],
-        "inspect": ["inspect", "case/d"], "calibrate": ["calibrate", "case/d", "--out",
-                                                        "case/c.json", *SEGMENT],
-        "reduce": ["reduce", "case/d", "--cal", "c.json", "--out", "case/a.csv"],
-        "error-model": ["error-model", "case/d", "--cal", "c.json", "--test", "t", "--force",
-                        "--out", "case/m.json"],
-        "calibrate --out into it": ["calibrate", "d", "--out", "case/d/c.json", *SEGMENT],
-    }
-    holder: dict[str, subprocess.Popen] = {}
-
-    def prepare(work: Path, case_dir: Path) -> None:
-        _copy_d(work, case_dir)
-        (case_dir / "d" / ".lock").unlink(missing_ok=True)
-        code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); "
-                "from sunstrip.datasets.lock import DirLock; "
-                f"l = DirLock({str(case_dir / 'd')!r}, 'expose', exclusive=True); "
-                "print('held', flush=True); time.sleep(600)")
-        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                                text=True)
-        proc.stdout.readline()
-        holder["p"] = proc
-
-    def cleanup(work: Path) -> None:
-        holder.pop("p").kill()
-        _remove_case(work)
-
-    return [Case("locks", f"{name} while another expose holds it", args, expect="refuse",
-                 prepare=prepare, cleanup=cleanup) for name, args in commands.items()]
-
-
-KINDS = {"targets": targets, "damage": damage, "records": records, "options": options,
-         "scenes": scenes, "locks": locks, "disks": disks, "signals": signals}

@@ -1,4 +1,5 @@
-"""A fault campaign against the CLI (issue 22): bad paths, damaged datasets and records,
+"""A fault campaign against the CLI (issue 22; cases in campaign_cases.py, campaign_children.py,
+workspace in campaign_workspace.py): bad paths, damaged datasets and records,
 hostile option values and scenes, interrupted jobs and full disks, each a case run against
 a workspace of small datasets, and classified.
 
@@ -37,7 +38,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
-from campaign_cases import KINDS, Case, build_workspace, restore  # noqa: E402
+from campaign_cases import damage, options, records, scenes, targets  # noqa: E402
+from campaign_children import disks, locks, signals  # noqa: E402
+from campaign_workspace import Case, build_workspace, restore  # noqa: E402
+
+KINDS = {"targets": targets, "damage": damage, "records": records, "options": options,
+         "scenes": scenes, "locks": locks, "disks": disks, "signals": signals}
 
 TIME_LIMIT_S = 90.0
 """A case that has not answered by then is a hang."""

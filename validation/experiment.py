@@ -12,6 +12,7 @@ table per regime (whole, truncated low, truncated high).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +63,24 @@ class Experiment:
     def max_error(self, calibrated: bool = True, whole_field: bool = True) -> float:
         e = self.calibrated_arcsec if calibrated else self.uncalibrated_arcsec
         return float(np.abs(e[self._valid(whole_field)]).max())
+
+    def max_error_spread(self) -> float:
+        """How far the calibrated max error (whole field) moves with the noise: half the
+        range of the maxima of the K realizations taken one at a time, each a pass of the
+        sensor over the field (arcsec; NaN with fewer than two realizations that give an
+        angle).
+
+        Notes
+        -----
+        With m_k = max_j |e_jk| over the valid angles j of realization k, the spread is
+        (max_k m_k - min_k m_k) / 2. The max over all strips (:meth:`max_error`) is max_k
+        m_k: an extreme value, so one design can look better than another by luck; two
+        realizations (a trade's default) give a crude spread, more give a better one.
+        """
+        e = np.where(self._valid(True), np.abs(self.calibrated_arcsec), -np.inf)
+        per = e.max(axis=0)
+        per = per[np.isfinite(per)]
+        return float((per.max() - per.min()) / 2) if per.size >= 2 else math.nan
 
     def max_error_within(self, limit_deg: float) -> float:
         """Largest calibrated error at |angle| <= ``limit_deg`` (arcsec)."""

@@ -49,9 +49,10 @@ def promising(values: np.ndarray, violations: np.ndarray, count: int,
 
     The feasible trials by Pareto rank (ties: the first objective, then the index); then,
     when fewer than ``count`` are feasible, the infeasible ones by total violation. With
-    ``positions`` (n, d), each trial's parameters scaled to [0, 1], a trial closer than
-    ``spacing`` to one already chosen waits until no other is left: a sampler's
-    near-copies of one design are not all rendered.
+    ``positions`` (n, d), each trial's parameters scaled to [0, 1], a feasible trial
+    closer than ``spacing`` to one already chosen waits until no other feasible trial is
+    left (a sampler's near-copies of one design are not all rendered), and so does an
+    infeasible one among the infeasible.
 
     Notes
     -----
@@ -62,22 +63,23 @@ def promising(values: np.ndarray, violations: np.ndarray, count: int,
     bad = total_violation(violations)
     feasible = np.flatnonzero(bad == 0)
     infeasible = np.flatnonzero(bad > 0)
-    order = []
+    first = []
     if feasible.size:
         ranks = pareto_ranks(values[feasible])
         keys = (feasible, values[feasible, 0], ranks)  # lexsort: last key first
-        order = list(feasible[np.lexsort(keys)])
-    order += list(infeasible[np.lexsort((infeasible, bad[infeasible]))])
+        first = list(feasible[np.lexsort(keys)])
+    then = list(infeasible[np.lexsort((infeasible, bad[infeasible]))])
     if positions is None or spacing <= 0:
-        return np.asarray(order[:count], dtype=np.int64)
+        return np.asarray((first + then)[:count], dtype=np.int64)
     pos = np.asarray(positions, dtype=np.float64)
     chosen: list[int] = []
-    for i in order:
-        if len(chosen) == count:
-            break
-        if all(np.sqrt(np.mean((pos[i] - pos[j]) ** 2)) >= spacing for j in chosen):
-            chosen.append(i)
-    chosen += [i for i in order if i not in chosen][:count - len(chosen)]
+    for group in (first, then):
+        spaced: list[int] = []
+        for i in group:
+            if all(np.sqrt(np.mean((pos[i] - pos[j]) ** 2)) >= spacing
+                   for j in chosen + spaced):
+                spaced.append(i)
+        chosen += (spaced + [i for i in group if i not in spaced])[:count - len(chosen)]
     return np.asarray(chosen, dtype=np.int64)
 
 

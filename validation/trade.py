@@ -41,6 +41,7 @@ S_CURVE_STEPS = 101
 EDGE_ESTIMATORS = ("edge", "edge_midpoint")
 EXPERIMENT_FIGURES = (
     "uncalibrated_max_error_arcsec", "calibrated_max_error_arcsec",
+    "calibrated_max_error_spread_arcsec",
     "calibrated_max_error_untruncated_arcsec", "calibrated_max_error_central_arcsec",
     "calibrated_3sigma_arcsec", "calibrated_3sigma_untruncated_arcsec",
     "calibrated_3sigma_total_arcsec", "subdivision")
@@ -52,7 +53,8 @@ FIGURES = (
     "centroid_sigma_arcsec", "a6_sigma_arcsec", "exact_sigma_arcsec",
     "predicted_delta_arcsec", "crlb_sigma_arcsec", "efficiency", "physical_sigma_arcsec",
     "physical_predicted_sigma_arcsec", "s_curve_pp_arcsec", "uncalibrated_max_error_arcsec",
-    "calibrated_max_error_arcsec", "calibrated_max_error_untruncated_arcsec",
+    "calibrated_max_error_arcsec", "calibrated_max_error_spread_arcsec",
+    "calibrated_max_error_untruncated_arcsec",
     "calibrated_max_error_central_arcsec", "central_field_deg", "calibrated_3sigma_arcsec",
     "calibrated_3sigma_untruncated_arcsec", "calibrated_3sigma_total_arcsec", "subdivision",
     "budget_sigma_arcsec", "budget_subdivision",
@@ -273,6 +275,7 @@ def experiment_figures(exp: experiment.Experiment | None, central_deg: float,
     return {
         "uncalibrated_max_error_arcsec": exp.max_error(calibrated=False),
         "calibrated_max_error_arcsec": exp.max_error(),
+        "calibrated_max_error_spread_arcsec": exp.max_error_spread(),
         "calibrated_max_error_untruncated_arcsec": exp.max_error(whole_field=False),
         "calibrated_max_error_central_arcsec": exp.max_error_within(central_deg),
         "calibrated_3sigma_arcsec": three,
@@ -282,12 +285,29 @@ def experiment_figures(exp: experiment.Experiment | None, central_deg: float,
     }
 
 
-def pareto_front(fov: np.ndarray, error: np.ndarray) -> np.ndarray:
-    """Indices of the points no other beats on both counts (wider field, smaller error),
-    ordered by field of view."""
+def pareto_front(fov: np.ndarray, error: np.ndarray, spread: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """Indices of the points no other beats on both counts (wider field, smaller error
+    beyond the noise), ordered by field of view.
+
+    Parameters
+    ----------
+    fov, error : each point's field and its error
+    spread : how far each point's error moves with the noise (NaN or None: 0); a point is
+        beaten only by one whose error is smaller by more than both spreads together
+
+    Notes
+    -----
+    j beats i when fov_j >= fov_i and error_j + spread_j <= error_i - spread_i, one of
+    them strictly. A maximum error is an extreme value, so without the spreads the front
+    runs through whichever point was lucky; with them it keeps every point the data
+    cannot tell from the best.
+    """
     fov, error = np.asarray(fov, float), np.asarray(error, float)
+    s = np.zeros_like(error) if spread is None else np.nan_to_num(np.asarray(spread, float))
+    hi, lo = error + s, error - s
     ok = np.flatnonzero(np.isfinite(fov) & np.isfinite(error))
     front = [i for i in ok if not any(
-        fov[j] >= fov[i] and error[j] <= error[i] and (fov[j] > fov[i] or error[j] < error[i])
+        fov[j] >= fov[i] and hi[j] <= lo[i] and (fov[j] > fov[i] or hi[j] < lo[i])
         for j in ok)]
     return np.asarray(sorted(front, key=lambda i: fov[i]), dtype=int)

@@ -485,9 +485,6 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
     read = [(Path(os.path.realpath(p)), what) for p, what in inputs]
     for path in outputs:
         target = Path(os.path.realpath(path))
-        if not creates_dirs and not target.parent.is_dir():
-            raise DatasetError(f"{option}: {path}: its directory {Path(path).parent} does "
-                               "not exist")
         for source, what in read:
             if target == source:
                 raise DatasetError(f"{option}: {path} would replace {what}; write it "
@@ -497,6 +494,9 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
             reason = _refusal(path, option, root, target, root in own)
             if reason:
                 raise DatasetError(reason)
+        if not creates_dirs and not target.parent.is_dir():  # said last: data first
+            raise DatasetError(f"{option}: {path}: its directory {Path(path).parent} does "
+                               "not exist")
 
 
 #: The results directories of the jobs that write one (``--out DIR``), each known by

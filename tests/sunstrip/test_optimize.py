@@ -201,3 +201,7 @@ def test_pareto_ranks_and_promotion_order():
     violations = np.array([[0.0], [0.0], [0.5], [0.0], [0.1]])
     # feasible by rank then first objective; then the infeasible by violation
     assert promising(values, violations, 5).tolist() == [0, 1, 3, 4, 2]
+    # trial 1 is a near-copy of trial 0: it waits for the other feasible one (3), and
+    # still comes before the infeasible ones, however far from the rest they are
+    positions = np.array([[0.0, 0.0], [0.01, 0.0], [0.9, 0.9], [0.5, 0.5], [1.0, 0.0]])
+    assert promising(values, violations, 4, positions, spacing=0.1).tolist() == [0, 3, 1, 4]

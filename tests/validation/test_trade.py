@@ -185,3 +185,25 @@ def test_a_lab_key_outside_the_source_and_temperature_is_refused(tmp_path):
     study.write_text('base = "feng1987_mono"\n[vary]\n"lab.ccd.pitch_um" = [13.5]\n')
     with pytest.raises(StudyError, match=r"vary\.lab\.ccd\.pitch_um: a lab key sets"):
         plan_study(study)
+
+
+def test_the_pareto_front_does_not_run_through_a_lucky_maximum():
+    """Two designs of one field whose max errors differ by less than their noise: both
+    stay on the front; one beyond the noise is beaten (issue 22: a front through a single
+    noisy maximum per point)."""
+    from validation.trade import pareto_front
+
+    fov, err = np.array([2.4, 2.4, 2.4]), np.array([2.0, 2.2, 3.5])
+    assert list(pareto_front(fov, err)) == [0]  # without the noise: the lucky one alone
+    assert sorted(pareto_front(fov, err, np.array([0.3, 0.3, 0.3]))) == [0, 1]
+    assert list(pareto_front(fov, err, np.array([np.nan] * 3))) == [0]
+
+
+def test_the_max_error_spread_is_half_the_range_of_the_realizations_maxima():
+    from validation.experiment import Experiment
+
+    cal = np.array([[1.0, -3.0], [2.0, 0.5], [np.nan, 0.1]])
+    exp = Experiment(np.zeros(3), cal, cal, np.zeros(cal.shape, bool), 5.0, 3)
+    assert exp.max_error() == 3.0 and exp.max_error_spread() == 0.5  # (3 - 2) / 2
+    one = Experiment(np.zeros(3), cal[:, :1], cal[:, :1], np.zeros((3, 1), bool), 5.0, 3)
+    assert np.isnan(one.max_error_spread())

@@ -1,0 +1,82 @@
+"""The mission report's section: the error along the orbit, in the penumbra, over the field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from report.document import Heading, Image, Paragraph, Table, to_markdown
+from report.plots import save_figure, style_axes
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def _figures(out: Path, t_s, fraction, series_err, pen, field_deg, field_err) -> None:
+    fig = Figure(figsize=(8, 3.2))
+    ax = fig.add_subplot()
+    ax.plot(np.asarray(t_s) / 3600, series_err[:, 0], ".", ms=2, color="C0")
+    ax2 = ax.twinx()
+    ax2.plot(np.asarray(t_s) / 3600, fraction, color="C1", lw=0.8)
+    ax2.set_ylabel("visible fraction of the disc")
+    style_axes(ax, "time after epoch (h)", "measured - true (arcsec)",
+               "calibrated error along the orbit")
+    save_figure(fig, out / "error_series.png")
+
+    fig = Figure(figsize=(5, 3.5))
+    ax = fig.add_subplot()
+    if len(pen["fraction"]):
+        ax.plot(pen["fraction"], pen["error"][:, 0], ".", ms=3)
+    style_axes(ax, "visible fraction of the disc", "measured - true (arcsec)",
+               "penumbra: error against the disc's visible share")
+    save_figure(fig, out / "penumbra.png")
+
+    fig = Figure(figsize=(5, 3.5))
+    ax = fig.add_subplot()
+    ax.plot(field_deg, field_err, ".", ms=2, color="C0")
+    style_axes(ax, "stage angle (deg)", "measured - true (arcsec)",
+               "calibrated error over the field, beginning of life")
+    save_figure(fig, out / "field.png")
+
+
+def mission_markdown(out: Path, summary: dict, t_s, fraction, series_err, pen, field_deg,
+                     field_err) -> str:
+    """Draw the figures into ``out`` and return the report's Markdown."""
+    _figures(out, t_s, fraction, series_err, pen, field_deg, field_err)
+    w, f = summary["whole_sun"], summary["field_bol"]
+    contacts = summary["contacts_s"]
+    blocks = [
+        Heading(f"Mission: {summary['scene']}", 1),
+        Paragraph(f"Epoch {summary['epoch_utc']}, {summary['steps']} steps of "
+                  f"{summary['step_s']:g} s; the Sun in the field at "
+                  f"{summary['in_field_steps']} of them, {summary['penumbra_steps']} in "
+                  f"the penumbra; {len(contacts)} shadow contacts. Estimator "
+                  f"`{summary['estimator']}`, the ground calibration applied in orbit."),
+        Table(("", "strips", "valid", "mean", "rms", "max abs"), (
+            ("whole Sun, along the orbit", w["strips"], w["valid"], _fmt(w["mean_arcsec"]),
+             _fmt(w["rms_arcsec"]), _fmt(w["max_abs_arcsec"])),
+            ("field, beginning of life", f["strips"], f["valid"], _fmt(f["mean_arcsec"]),
+             _fmt(f["rms_arcsec"]), _fmt(f["max_abs_arcsec"]))),
+            caption="calibrated error (arcsec); end of life: not computed (no ageing model)"),
+        Image("error_series.png", "The calibrated error along the orbit and the disc's "
+              "visible fraction.", "error in arcsec and visible fraction against time"),
+        Heading("Penumbra", 2),
+        Paragraph("The sensor measures the visible part of the disc: as the limb cuts it "
+                  "the centroid moves away from the limb, by up to the disc's radius, until "
+                  "the peak falls below the calibration's fixed threshold (no angle)."),
+        Table(("transition", "visible fraction", "strips", "valid", "mean error",
+               "max abs"),
+              tuple((name, f"{r['fraction_from']:g}-{r['fraction_to']:g}", r["strips"],
+                     r["valid"], _fmt(r["mean_arcsec"]), _fmt(r["max_abs_arcsec"]))
+                    for name, rows in summary["penumbra"].items() for r in rows)
+              or (("none", "", 0, 0, "n/a", "n/a"),),
+              caption="the first eclipse's entry and exit (arcsec)"),
+        Image("penumbra.png", "Error against the visible fraction of the disc.",
+              "error in arcsec against the visible fraction"),
+        Image("field.png", "The calibrated error over the field at beginning of life.",
+              "error in arcsec against stage angle"),
+    ]
+    return to_markdown(blocks)

@@ -1,0 +1,98 @@
+"""detector.ageing: off or zero ageing changes nothing, each effect grows with dose, hot
+pixels are seeded, and a bad [ageing] is one line naming its key."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from detector import ageing as ag
+from detector.cti import add_cti
+from detector.model import conversion
+from detector.noise import expose_frames
+from scenes.load import load_scene, replace
+from sunstrip.cli import app
+
+SCENE = load_scene("feng1987_mono")
+
+
+def _aged(years: float, **updates):
+    return replace(SCENE, {"ageing.enabled": True, "ageing.mission_years": years} | updates)
+
+
+def _frames() -> np.ndarray:
+    px = np.arange(SCENE.ccd.n_pixels)
+    centre = np.array([60.3, 75.0, 91.7])
+    return (9.0 * np.exp(-((px[None] - centre[:, None]) / 6.0) ** 2)).astype(np.float32)
+
+
+def _expose(conv):
+    return expose_frames(_frames(), conv, noise_seed=3, realizations=2)
+
+
+def _conv(scene):
+    return ag.aged_conversion(scene.operating_detector, scene.ccd, scene.lens,
+                              scene.sun.wavelength_nm, scene.ageing)
+
+
+@pytest.mark.parametrize("scene", [SCENE, _aged(0.0)], ids=["off", "zero_years"])
+def test_no_ageing_reproduces_todays_exposures_bit_for_bit(scene):
+    today = _expose(conversion(SCENE.operating_detector, SCENE.ccd, SCENE.sun.wavelength_nm))
+    conv = _conv(scene)
+    assert conv.cti is None
+    for a, b in zip(today, _expose(conv), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_each_effect_grows_with_dose():
+    years = (1.0, 5.0, 15.0)
+    dark, hot, prnu, glass, stab, trail = [], [], [], [], [], []
+    base = conversion(SCENE.operating_detector, SCENE.ccd, SCENE.sun.wavelength_nm)
+    for y in years:
+        sc = _aged(y, **{"ageing.hot_pixels_per_pixel_per_1e9_p_cm2": 1e-3})
+        dose, fluence = ag.exposure_dose(sc.ageing)
+        dark.append(ag.dark_growth_e_per_s(sc.ageing, sc.ccd, dose, fluence))
+        hot.append(np.count_nonzero(ag.hot_pixels_e_per_s(sc.ageing, 150, fluence, 1)))
+        p = ag.drifted_prnu(np.array([0.9, 1.1]), sc.ageing, dose)
+        prnu.append(p[1] - p[0])
+        glass.append(float(ag.glass_transmittance(sc.lens, 450.0, dose)))
+        bk7g18 = replace(sc, {"lens.glass_grade": "BK7G18"})
+        stab.append(float(ag.glass_transmittance(bk7g18.lens, 450.0, dose)))
+        conv = _conv(sc)
+        signal = np.array([base.response_dn * _frames()[1]], np.float64)[0] * base.gain_e_per_dn
+        trailed = add_cti(signal, conv.cti)
+        trail.append(np.abs(trailed - signal).sum())
+    for series in (dark, prnu, trail):
+        assert series[0] < series[1] < series[2], series
+    assert hot[0] <= hot[1] <= hot[2] and hot[2] > hot[0]
+    assert 1.0 > glass[0] > glass[1] > glass[2]
+    assert all(s > g for s, g in zip(stab, glass, strict=True))  # cerium: less darkening
+
+
+def test_hot_pixels_are_seeded_and_accumulate():
+    sc = _aged(5.0, **{"ageing.hot_pixels_per_pixel_per_1e9_p_cm2": 2e-3})
+    a = ag.hot_pixels_e_per_s(sc.ageing, 150, 2.5e10, seed=7)
+    assert np.array_equal(a, ag.hot_pixels_e_per_s(sc.ageing, 150, 2.5e10, seed=7))
+    assert not np.array_equal(a, ag.hot_pixels_e_per_s(sc.ageing, 150, 2.5e10, seed=8))
+    later = ag.hot_pixels_e_per_s(sc.ageing, 150, 5e10, seed=7)
+    assert np.all(later[a > 0] == a[a > 0]) and np.count_nonzero(later) > np.count_nonzero(a)
+
+
+@pytest.mark.parametrize("body, message", [
+    ("[ageing]\nmission_years = -1.0\n", "ageing.mission_years"),
+    ("[ageing]\nenvironment = \"custom\"\ndose_krad_si_per_year = 2.0\n",
+     "ageing.proton_fluence_10mev_per_cm2_per_year: required"),
+    ("[ageing]\ndose_krad_si_per_year = 2.0\n", "ageing.dose_krad_si_per_year: only with"),
+    ("[lens]\nglass_grade = \"BK7G99\"\n", "lens.glass_grade"),
+])
+def test_bad_ageing_is_one_line_naming_the_key(tmp_path, body, message):
+    scene = tmp_path / "aged.toml"
+    scene.write_text('base = "feng1987_mono"\n' + body)
+    result = CliRunner().invoke(app, ["render", str(scene), "--out", str(tmp_path / "r"),
+                                      "--spp", "4", "--angles-deg", "0:1:2"])
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in lines[0], result.output
+    assert "Traceback" not in result.output
+
