@@ -205,3 +205,13 @@ def test_pareto_ranks_and_promotion_order():
     # still comes before the infeasible ones, however far from the rest they are
     positions = np.array([[0.0, 0.0], [0.01, 0.0], [0.9, 0.9], [0.5, 0.5], [1.0, 0.0]])
     assert promising(values, violations, 4, positions, spacing=0.1).tolist() == [0, 3, 1, 4]
+
+
+def test_a_time_budget_stops_asking_and_a_rerun_goes_on(cluster, tmp_path):
+    timed = _write(tmp_path / "timed.toml",
+                   STUDY.replace("batch = 4", "batch = 4\ntimeout_s = 1e-9"))
+    first = run_optimize(timed, tmp_path / "t", scheduler=cluster)
+    assert first.computed == () and first.summary["trials"] == 0
+    again = run_optimize(_write(tmp_path / "untimed.toml", STUDY), tmp_path / "t",
+                         scheduler=cluster)  # the timeout is not part of the search
+    assert again.computed == tuple(range(8))
