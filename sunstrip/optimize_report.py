@@ -98,8 +98,13 @@ def write_table(out: Path, rows: list[dict]) -> None:
         kinds = {type(v) for v in values if v is not None}
         data[c] = [None if v is None else str(v) for v in values] \
             if len(kinds - {int, float}) and len(kinds) > 1 else values
+    from sunstrip import __version__
+    from sunstrip.datasets.conventions import with_cf_metadata
+
+    table = with_cf_metadata(pa.table(data), f"sunstrip optimize: {out.name}",
+                             "sunstrip optimize", sunstrip_version=__version__)
     buf = pa.BufferOutputStream()
-    pq.write_table(pa.table(data), buf)
+    pq.write_table(table, buf)
     atomic_write_bytes(out / PARQUET, buf.getvalue().to_pybytes())
 
 

@@ -347,6 +347,11 @@ def write_results(out: Path, keys: tuple[str, ...], rows: tuple[dict, ...]) -> N
         kinds = {type(v) for v in values}
         mixed = len(kinds - {int, float}) > 0 and len(kinds) > 1
         data[c] = [str(v) for v in values] if mixed else values
+    from sunstrip import __version__
+    from sunstrip.datasets.conventions import with_cf_metadata
+
+    table = with_cf_metadata(pa.table(data), f"sunstrip trade: {out.name}", "sunstrip trade",
+                             sunstrip_version=__version__)
     buf = pa.BufferOutputStream()
-    pq.write_table(pa.table(data), buf)
+    pq.write_table(table, buf)
     atomic_write_bytes(out / PARQUET, buf.getvalue().to_pybytes())

@@ -90,3 +90,52 @@ def run_name(path: str | os.PathLike[str]) -> str:
     """A run directory as metadata names it: its own name, never a path (a path would
     tell where the writer's files were, and is wrong on any other machine)."""
     return Path(os.path.realpath(path)).name
+
+
+#: The unit a column's name ends with (the house's rule: units in every name) and its
+#: UDUNITS-2 spelling; longest suffix first. A name without one is a pure number ("1").
+NAME_SUFFIX_UNITS = (("_arcsec", "arcsec"), ("_arcmin", "arcmin"), ("_deg", "degree"),
+                     ("_mm", "mm"), ("_um", "um"), ("_nm", "nm"), ("_px", "1"),
+                     ("_dn", "count"), ("_ms", "ms"), ("_s", "s"), ("_c", "degC"),
+                     ("_au", "astronomical_unit"), ("_k", "K"))
+
+
+def units_from_name(name: str) -> str:
+    """The UDUNITS units of a column named by the house's rule (``fov_deg``: degree,
+    ``calibrated_max_error_arcsec``: arcsec); "1" for a count, ratio or label."""
+    for suffix, units in NAME_SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return units
+    return "1"
+
+
+def table_field_metadata(name: str) -> dict[bytes, bytes]:
+    """A Parquet field's CF metadata for a column named by the house's rule."""
+    return {b"units": units_from_name(name).encode(),
+            b"long_name": name.replace("_", " ").encode()}
+
+
+def table_schema_metadata(title: str, command: str, when_utc: str, *,
+                          sunstrip_version: str, config_hash: str = "") -> dict[bytes, bytes]:
+    """A results table's CF global attributes, as Parquet schema metadata."""
+    attrs = global_attributes(title, sunstrip_version=sunstrip_version,
+                              config_hash=config_hash or "n/a",
+                              history=history_line(command, when_utc))
+    return {k.encode(): v.encode() for k, v in attrs.items()}
+
+
+def with_cf_metadata(table, title: str, command: str, *, sunstrip_version: str):
+    """``table`` (a pyarrow Table) with each column's units and long name and the global
+    attributes: what a results table written by trade or optimize carries."""
+    import datetime
+
+    import pyarrow as pa
+
+    when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    fields = [pa.field(f.name, f.type, metadata=table_field_metadata(f.name)
+                       if pa.types.is_integer(f.type) or pa.types.is_floating(f.type)
+                       else {b"long_name": f.name.replace("_", " ").encode()})
+              for f in table.schema]  # a label has no units
+    schema = pa.schema(fields, metadata=table_schema_metadata(
+        title, command, when, sunstrip_version=sunstrip_version))
+    return table.cast(schema)

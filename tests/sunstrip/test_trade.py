@@ -91,6 +91,17 @@ def test_outputs_report_plots_and_the_study_copy(studies, travels, tmp_path):
 
     table = pq.read_table(out / "results.parquet")
     assert table.num_rows == 4 and "calibrated_max_error_arcsec" in table.column_names
+    import cf_units  # CF: every numeric column's units parse, the global attributes there
+
+    meta = table.schema.metadata
+    assert meta[b"Conventions"] == b"CF-1.10" and b"sunstrip" in meta[b"source"]
+    numeric = [f for f in table.schema if f.type.num_fields == 0 and f.metadata
+               and b"units" in f.metadata]
+    assert {f.name for f in numeric} >= {"fov_deg", "calibrated_max_error_arcsec"}
+    for f in numeric:
+        cf_units.Unit(f.metadata[b"units"].decode())
+    assert table.schema.field("fov_deg").metadata[b"units"] == b"degree"
+    assert table.schema.field("ccd.pitch_um").metadata[b"units"] == b"um"
 
 
 def test_rendered_figures_are_close_to_the_analytic_ones_and_compared(studies):
