@@ -67,7 +67,8 @@ def _env(tree: Path) -> dict[str, str]:
 def _run(tree: Path, command: tuple[str, list[str]], cwd: Path, *extra: str
          ) -> subprocess.CompletedProcess:
     entry, args = command
-    if "--figures" in args and "--figures" not in (tree / "sunstrip" / "cli.py").read_text():
+    if "--figures" in args and not any("--figures" in f.read_text()
+                                       for f in (tree / "sunstrip").glob("cli*.py")):
         args = [a for a in args if a != "--figures"]  # an older tree drew them always
     done = subprocess.run([sys.executable, *extra, "-c", entry, *args], cwd=cwd,
                           env=_env(tree), capture_output=True, text=True)

@@ -51,11 +51,13 @@ class BandTracer:
         return {"sun.spectral_irradiance_1au_w_m2_nm":
                 scene.sun.spectral_irradiance_1au_w_m2_nm * scale}
 
-    def render(self, stage_angle_rad, frame_index, cross_angle_rad=0.0, channel: str = "x"):
+    def render(self, stage_angle_rad, frame_index, cross_angle_rad=0.0, channel: str = "x",
+               earth_view=None):
         """Band strips (n, n_pixels) float32; the arguments as :meth:`StripTracer.render`."""
         total = None
         for w, tracer in zip(self.weight, self.tracers, strict=True):
-            strips = tracer.render(stage_angle_rad, frame_index, cross_angle_rad, channel)
+            strips = tracer.render(stage_angle_rad, frame_index, cross_angle_rad, channel,
+                                   earth_view)
             part = w * strips.astype(np.float64)
             total = part if total is None else total + part
         return total.astype(np.float32)

@@ -61,8 +61,76 @@ def earth_constants(scene, setup) -> dict:
     }
 
 
-def earth_paths(tracer, f, j, u, shift_buf):
+#: Floats per frame of an Earth view (:func:`earth_views`): its centre's unit vector,
+#: the cosine of its angular radius, the Sun's unit vector (head frame), its distance.
+EARTH_VIEW = 8
+
+
+def earth_views(earth_head_km: np.ndarray, sun_head: np.ndarray) -> np.ndarray:
+    """Per-frame Earth geometry (n, :data:`EARTH_VIEW`) from the Earth's centre (n, 3) km
+    and the Sun's direction (n, 3), both in the head's frame (a mission's steps).
+
+    Columns: the centre's unit vector, cos rho (sin rho = R_E / d), the Sun's unit vector,
+    d / R_E (d the distance to the Earth's centre).
+    """
+    from scenes.mission import EARTH_RADIUS_KM
+
+    d = np.linalg.norm(earth_head_km, axis=1, keepdims=True)
+    ratio = d / EARTH_RADIUS_KM
+    sun = sun_head / np.linalg.norm(sun_head, axis=1, keepdims=True)
+    return np.hstack([earth_head_km / d, np.sqrt(1 - 1 / ratio**2), sun, ratio])
+
+
+def earth_in_window(views: np.ndarray, x_window: float, y_window: float,
+                    nodes: int = 65) -> np.ndarray:
+    """Whether each view's Earth disc may reach the array: (n,) bool, conservative.
+
+    Notes
+    -----
+    Only directions t = (xi, eta, 1)/|.| with |xi| <= X, |eta| <= Y can reach the array
+    (:func:`earth_paths`'s window). On a grid of that window with steps (dxi, deta) every
+    direction of the window is within delta = hypot(dxi, deta) / 2 (rad; an angle is never
+    larger than its gnomonic distance) of a node, so the disc of angular radius rho meets
+    the window only if some node lies within rho + delta of its centre.
+    """
+    xi, eta = np.meshgrid(np.linspace(-x_window, x_window, nodes),
+                          np.linspace(-y_window, y_window, nodes // 4 + 2))
+    t = np.stack([xi.ravel(), eta.ravel(), np.ones(xi.size)], axis=1)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    delta = 0.5 * np.hypot(2 * x_window / (nodes - 1), 2 * y_window / (nodes // 4 + 1))
+    rho = np.arccos(np.clip(views[:, 3], -1, 1))
+    best = np.max(views[:, :3] @ t.T, axis=1)
+    return best > np.cos(np.minimum(rho + delta, np.pi))
+
+
+def _lit(t, view):
+    """The cosine of the solar zenith angle (0 at night) at the Earth's point seen along
+    t, 0 off the disc: the Lambertian Earth's radiance over albedo E_sun / pi.
+
+    Notes
+    -----
+    The satellite at the origin, the Earth's centre at d e (in Earth radii, e a unit
+    vector), the ray lambda t meets the sphere first at lambda = d b - sqrt(1 - d^2 (1 -
+    b^2)), b = t.e (inside the disc b > cos rho); there the outward normal is n = lambda t
+    - d e and the Sun at s gives cos z = n.s.
+    """
+    import drjit as dr
+
+    mi = mitsuba()
+    e = mi.Vector3f(view[0:3])
+    s = mi.Vector3f(view[4:7])
+    b, d = dr.dot(t, e), view[7]
+    lam = d * b - dr.sqrt(dr.maximum(1.0 - d * d * (1.0 - b * b), 0.0))
+    cos_z = dr.dot(t * lam - e * d, s)
+    return dr.select(b > view[3], dr.maximum(cos_z, 0.0), 0.0)
+
+
+def earth_paths(tracer, f, j, u, shift_buf, view_buf=None):
     """Light from the Earth's disc: bins and weights (per unit band length, like the Sun's).
+
+    ``view_buf`` (per frame, :func:`earth_views`' rows flattened) gives each frame its own
+    Earth, lit by the Sun (a Lambertian sphere, radiance albedo E_sun cos z / pi); without
+    it the Earth is the scene's fixed uniform disc (``stray.earth_*``).
 
     Notes
     -----
@@ -86,8 +154,12 @@ def earth_paths(tracer, f, j, u, shift_buf):
     xi = (2.0 * u[0] - 1.0) * e["x_window"]
     eta = (2.0 * u[2] - 1.0) * e["y_window"]
     t = dr.normalize(mi.Vector3f(xi, eta, 1.0))
-    centre = mi.Vector3f(*e["centre"])
-    radiance = dr.select(dr.dot(t, centre) > e["cos_radius"], e["radiance"], 0.0)
+    if view_buf is None:
+        centre = mi.Vector3f(*e["centre"])
+        radiance = dr.select(dr.dot(t, centre) > e["cos_radius"], e["radiance"], 0.0)
+    else:
+        view = [dr.gather(mi.Float, view_buf, f * EARTH_VIEW + k) for k in range(EARTH_VIEW)]
+        radiance = e["radiance"] * _lit(t, view)
     q = 1.0 + xi * xi + eta * eta           # dOmega = dxi deta / q^(3/2)
     jac = dr.rcp(q * dr.sqrt(q)) * (4.0 * e["x_window"] * e["y_window"])
     k = -t

@@ -40,6 +40,9 @@ class DiscModel:
     #: the Earth's limb: a circle (centre along e1, e2; radius), disc radii; 0: none
     occult_centre: tuple[float, float] = (0.0, 0.0)
     occult_radius: float = 0.0
+    #: the atmosphere above the limb: (d_km, rho_rad, R_rad, beta0_per_km, H_km)
+    #: (:func:`scenes.atmosphere.transmission`); (): the limb alone, opaque
+    extinction: tuple[float, ...] = ()
 
     @property
     def tan_radius(self) -> float:
@@ -57,17 +60,21 @@ def disc_model(scene: Scene) -> DiscModel:
                                spot_offset=-sun.sunspot_offset)
 
 
-def occulted(model: DiscModel, centre: tuple[float, float], radius: float) -> DiscModel:
+def occulted(model: DiscModel, centre: tuple[float, float], radius: float,
+             extinction: tuple[float, ...] = ()) -> DiscModel:
     """The disc with the part behind the Earth's limb dark: the limb a circle of ``radius``
     about ``centre`` (the sky's tangent-plane coordinates along e1, e2), in disc radii
-    (:class:`scenes.orbit.Occultation`). A sunspot besides is refused."""
+    (:class:`scenes.orbit.Occultation`); with ``extinction`` (d_km, rho_rad, R_rad,
+    beta0_per_km, H_km) the rays beyond it dimmed by the atmosphere they graze
+    (:mod:`scenes.atmosphere`). A sunspot besides is refused."""
     if model.spot_area > 0:
         raise ValueError("sun.sunspot_area_fraction: a sunspot and an occulting limb "
                          "together are not supported")
     if not radius > 0:
         raise ValueError(f"occulting limb: radius {radius} disc radii (must be > 0)")
     return dataclasses.replace(model, occult_centre=(float(centre[0]), float(centre[1])),
-                               occult_radius=float(radius))
+                               occult_radius=float(radius),
+                               extinction=tuple(float(x) for x in extinction))
 
 
 def _spotted(model: DiscModel, px, py, radiance):
@@ -77,11 +84,27 @@ def _spotted(model: DiscModel, px, py, radiance):
 
     if model.occult_radius > 0:
         dx, dy = px - model.occult_centre[0], py - model.occult_centre[1]
-        radiance = dr.select(dx * dx + dy * dy < model.occult_radius**2, 0.0, radiance)
+        q2 = dx * dx + dy * dy
+        if model.extinction:
+            radiance = radiance * _transmitted(model, q2)
+        radiance = dr.select(q2 < model.occult_radius**2, 0.0, radiance)
     if model.spot_area <= 0:
         return radiance
     dx = px - model.spot_offset
     return dr.select(dx * dx + py * py < model.spot_area, 0.0, radiance)
+
+
+def _transmitted(model: DiscModel, q2):
+    """exp(-tau) at q^2 (disc radii^2 from the limb's centre): the formula of
+    :func:`scenes.atmosphere.transmission` in Dr.Jit."""
+    import drjit as dr
+
+    from scenes.atmosphere import grazing_depth, tangent_altitude_km
+
+    d_km, rho, big_r, beta0, height = model.extinction
+    u = dr.sqrt(q2) - model.occult_radius
+    h = dr.maximum(tangent_altitude_km(u, d_km, rho, big_r, sin=dr.sin), 0.0)
+    return dr.exp(-grazing_depth(h, beta0, height, exp=dr.exp, sqrt=dr.sqrt))
 
 
 def sun_direction(stage_angle_rad, cross_angle_rad=0.0) -> np.ndarray:

@@ -162,13 +162,16 @@ class StripTracer:
                                                   self.setup.seed).ravel())
 
     def render(self, stage_angle_rad: np.ndarray, frame_index: np.ndarray,
-               cross_angle_rad=0.0, channel: str = "x") -> np.ndarray:
+               cross_angle_rad=0.0, channel: str = "x",
+               earth_view: np.ndarray | None = None) -> np.ndarray:
         """Irradiance strips (n, n_pixels) float32 in W m^-2 nm^-1 for one batch.
 
         ``frame_index`` (the frames' positions in their sweep) picks each frame's random
         shift, so a frame's strip does not depend on which batch it is rendered in.
         ``cross_angle_rad`` is the second stage angle (two-axis heads) and ``channel``
-        ("x" or "y") the channel rendered (:func:`render.sun.sun_frames`).
+        ("x" or "y") the channel rendered (:func:`render.sun.sun_frames`). ``earth_view``
+        (n, 8), with ``stray.earth_albedo`` > 0: each frame's own lit Earth
+        (:func:`render.stray.earth_views`) in place of the scene's fixed disc.
         """
         s = self.setup
         n = len(stage_angle_rad)
@@ -177,13 +180,14 @@ class StripTracer:
         if self.image is not None:
             sums += self.image.power(frames)
         if self._points is not None:
-            gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed))
+            gidx, weight = self._trace(frames, frame_shifts(frame_index, s.seed),
+                                       earth_view)
             # lost paths carry the sentinel 2^32 - 1: fold them into one overflow bin
             gidx = np.minimum(gidx, n * s.n_pixels)
             sums += np.bincount(gidx, weights=weight, minlength=n * s.n_pixels + 1)
         return (sums[: n * s.n_pixels] / s.pitch_mm).reshape(n, s.n_pixels).astype(np.float32)
 
-    def _trace(self, frames: np.ndarray, shifts: np.ndarray):
+    def _trace(self, frames: np.ndarray, shifts: np.ndarray, earth_view=None):
         """Monte Carlo paths of :attr:`mc_programs` (and the Earth's): bins and weights."""
         mi = mitsuba()
         import drjit as dr
@@ -221,7 +225,9 @@ class StripTracer:
             gidx = self.pixel_bin(out, f, active & (transmittance > 0))
             outs.append((gidx, weight * transmittance))
         if self.earth is not None:
-            outs.append(earth_paths(self, f, j, u, shift_buf))
+            view_buf = None if earth_view is None else mi.Float(
+                np.asarray(earth_view, dtype=np.float32).ravel())
+            outs.append(earth_paths(self, f, j, u, shift_buf, view_buf))
         dr.eval(*[x for pair in outs for x in pair])
         gidx = np.concatenate([g_.numpy() for g_, _ in outs])
         w = np.concatenate([w_.numpy() for _, w_ in outs])

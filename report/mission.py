@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from report.document import Heading, Image, Paragraph, Table, to_markdown
+from report.document import Heading, Image, Paragraph, Table, to_html, to_markdown
 from report.plots import save_figure, style_axes
 
 
@@ -42,9 +42,50 @@ def _figures(out: Path, t_s, fraction, series_err, pen, field_deg, field_err) ->
     save_figure(fig, out / "field.png")
 
 
-def mission_markdown(out: Path, summary: dict, t_s, fraction, series_err, pen, field_deg,
-                     field_err) -> str:
-    """Draw the figures into ``out`` and return the report's Markdown."""
+def _row(label: str, e: dict | None) -> tuple:
+    """A table row of error statistics (none when ``e`` is None)."""
+    if not e:
+        return ()
+    return ((label, e["strips"], e["valid"], _fmt(e["mean_arcsec"]), _fmt(e["rms_arcsec"]),
+             _fmt(e["max_abs_arcsec"])),)
+
+
+def _eol_rows(summary: dict) -> tuple:
+    e, r = summary.get("field_eol"), summary.get("field_eol_recal")
+    if not e:
+        return ()
+    when = f"({e['years']:g} years, {e['dose_krad']:.3g} krad)"
+    return _row(f"field, end of life {when}", e) + _row(
+        f"field, end of life {when}, re-calibrated in orbit", r)
+
+
+def _albedo_blocks(summary: dict) -> list:
+    a, x = summary.get("albedo"), summary.get("extinction")
+    blocks = []
+    if a:
+        share = a["max_power_share"]
+        blocks.append(Paragraph(
+            f"The Earth (albedo {a['earth_albedo']:g}, a Lambertian sphere lit by the Sun "
+            f"at each step's geometry) may reach the array at {a['steps_in_window']} "
+            f"whole-Sun steps, lit at {a['steps_lit']}; its power is at most "
+            f"{'n/a' if share is None else f'{share:.3g}'} of the Sun's on the array."))
+        blocks.append(Table(("", "strips", "valid", "mean", "rms", "max abs"),
+                            _row("error added by the Earth's albedo", a["added_error"]),
+                            caption="with the Earth minus without it, the same noise "
+                                    "(arcsec)"))
+    if x:
+        blocks.append(Paragraph(
+            f"The atmosphere's extinction at the limb: an exponential atmosphere "
+            f"(extinction {x['beta0_per_km']:g} /km at the surface, scale height "
+            f"{x['scale_height_km']:g} km; refraction left out), its rays' optical depth "
+            f"negligible above {x['reach_km']:.1f} km: the penumbra's steps start there."))
+    return blocks
+
+
+def mission_report(out: Path, summary: dict, t_s, fraction, series_err, pen, field_deg,
+                   field_err) -> tuple[str, str]:
+    """Draw the figures into ``out`` and return the report: Markdown, and the same as one
+    self-contained HTML page (:func:`report.document.to_html`)."""
     _figures(out, t_s, fraction, series_err, pen, field_deg, field_err)
     w, f = summary["whole_sun"], summary["field_bol"]
     contacts = summary["contacts_s"]
@@ -59,10 +100,15 @@ def mission_markdown(out: Path, summary: dict, t_s, fraction, series_err, pen, f
             ("whole Sun, along the orbit", w["strips"], w["valid"], _fmt(w["mean_arcsec"]),
              _fmt(w["rms_arcsec"]), _fmt(w["max_abs_arcsec"])),
             ("field, beginning of life", f["strips"], f["valid"], _fmt(f["mean_arcsec"]),
-             _fmt(f["rms_arcsec"]), _fmt(f["max_abs_arcsec"]))),
-            caption="calibrated error (arcsec); end of life: not computed (no ageing model)"),
+             _fmt(f["rms_arcsec"]), _fmt(f["max_abs_arcsec"])),
+            *_eol_rows(summary)),
+            caption="calibrated error (arcsec), the ground calibration applied (the "
+                    "in-orbit one where the row says so)"
+                    + ("" if summary.get("field_eol") else
+                       "; end of life: not computed (the scene's [ageing] is off)")),
         Image("error_series.png", "The calibrated error along the orbit and the disc's "
               "visible fraction.", "error in arcsec and visible fraction against time"),
+        *_albedo_blocks(summary),
         Heading("Penumbra", 2),
         Paragraph("The sensor measures the visible part of the disc: as the limb cuts it "
                   "the centroid moves away from the limb, by up to the disc's radius, until "
@@ -79,4 +125,4 @@ def mission_markdown(out: Path, summary: dict, t_s, fraction, series_err, pen, f
         Image("field.png", "The calibrated error over the field at beginning of life.",
               "error in arcsec against stage angle"),
     ]
-    return to_markdown(blocks)
+    return to_markdown(blocks), to_html(blocks, f"sunstrip mission: {summary['scene']}", out)

@@ -109,6 +109,11 @@ class Mission(_Frozen):
     mounting: Mounting = Mounting()
     atmosphere_km: float = Field(0.0, ge=0, le=100, description="an opaque shell above the "
                                  "Earth's radius: the occulting limb's height")
+    extinction_per_km: float = Field(0.0, ge=0, le=10, description="the atmosphere's "
+                                     "extinction coefficient at the surface (1/km), "
+                                     "falling off with extinction_scale_height_km; 0: "
+                                     "off, the shell atmosphere_km alone")
+    extinction_scale_height_km: float = Field(8.0, ge=1, le=100)
     max_cross_deg: float = Field(10.0, gt=0, le=60, description="the Sun counts as in the "
                                  "field within this cross angle")
     realizations: int = Field(1, ge=1, le=64, description="noisy exposures per step")

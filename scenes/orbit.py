@@ -229,19 +229,23 @@ class Occultation:
     radius: np.ndarray
 
 
-def occultation(mission: Mission, r_km: np.ndarray, sun_km: np.ndarray) -> Occultation:
-    """The Earth's limb against the Sun seen from ``r_km`` (n, 3) with the Sun at ``sun_km``."""
+def occultation(mission: Mission, r_km: np.ndarray, sun_km: np.ndarray,
+                shell_km: float | None = None) -> Occultation:
+    """The Earth's limb against the Sun seen from ``r_km`` (n, 3) with the Sun at ``sun_km``;
+    the limb the shell ``shell_km`` above the radius (default ``mission.atmosphere_km``)."""
     to_sun = sun_km - r_km
     dist = np.linalg.norm(r_km, axis=1)
     big_r = np.array([sunlib.semidiameter_rad(d / AU_KM)
                       for d in np.linalg.norm(to_sun, axis=1)])
-    rho = np.arcsin(np.clip((EARTH_RADIUS_KM + mission.atmosphere_km) / dist, -1, 1))
+    shell = mission.atmosphere_km if shell_km is None else shell_km
+    rho = np.arcsin(np.clip((EARTH_RADIUS_KM + shell) / dist, -1, 1))
     cross = np.linalg.norm(np.cross(to_sun, -r_km), axis=1)
     sep = np.arctan2(cross, np.sum(to_sun * -r_km, axis=1))
     return Occultation(big_r, rho, sep, (sep - rho) / big_r, np.tan(rho) / big_r)
 
 
-def visible_fraction(edge, radius, limb_coefficients=(1.0,), nodes: int = 256) -> np.ndarray:
+def visible_fraction(edge, radius, limb_coefficients=(1.0,), nodes: int = 256,
+                     transmission=None) -> np.ndarray:
     """The share of the disc's power not behind the limb (1 whole, 0 total), intensity-weighted.
 
     Parameters
@@ -249,6 +253,9 @@ def visible_fraction(edge, radius, limb_coefficients=(1.0,), nodes: int = 256) -
     edge, radius : arrays
         :class:`Occultation`'s (disc radii).
     limb_coefficients : a_k of I(mu)/I(1) = sum_k a_k mu^k ((1,): a uniform disc)
+    transmission : callable, optional
+        u (n, ...) disc radii beyond the limb, row k the step k -> the rays' transmission
+        (:func:`scenes.atmosphere.transmission`); None: the limb alone (opaque).
 
     Notes
     -----
@@ -259,7 +266,10 @@ def visible_fraction(edge, radius, limb_coefficients=(1.0,), nodes: int = 256) -
         1 - f = int_0^1 I(mu(r)) r 2 alpha(r) dr / (2 pi int_0^1 I(mu(r)) r dr),
 
     mu = sqrt(1 - r^2). The integral is cut at r = |edge|, where alpha has a square-root
-    kink, and each piece is Gauss-Legendre in t with r = lo + (hi - lo) t^2.
+    kink, and each piece is Gauss-Legendre in t with r = lo + (hi - lo) t^2. With a
+    transmission T the ring's visible arc is weighted by it: 1 - alpha / pi becomes
+    int_alpha^pi T(u(phi)) dphi / pi (Gauss-Legendre in phi), u = (q^2 - radius^2) /
+    (q + radius) the point's distance beyond the limb, q^2 = r^2 + D^2 - 2 r D cos phi.
     """
     edge = np.atleast_1d(np.asarray(edge, dtype=float))
     radius = np.broadcast_to(np.asarray(radius, dtype=float), edge.shape)
@@ -278,9 +288,20 @@ def visible_fraction(edge, radius, limb_coefficients=(1.0,), nodes: int = 256) -
     alpha = np.arccos(np.clip(np.nan_to_num(cos_a, nan=1.0, posinf=1.0, neginf=-1.0), -1, 1))
     weight = sunlib.limb_intensity(np.sqrt(np.clip(1 - r * r, 0, None)), limb_coefficients) \
         * r * dr
-    hidden = np.sum(weight * alpha, axis=1) / (np.pi * np.sum(weight, axis=1))
+    if transmission is None:
+        hidden = np.sum(weight * alpha, axis=1) / (np.pi * np.sum(weight, axis=1))
+    else:
+        xg, wg = np.polynomial.legendre.leggauss(32)
+        phi = alpha[..., None] + (np.pi - alpha[..., None]) * 0.5 * (xg + 1)
+        q2_r2 = (r * r + edge[:, None] * (2 * radius[:, None] + edge[:, None]))[..., None] \
+            - 2 * (r * big_d)[..., None] * np.cos(phi)
+        u = q2_r2 / (np.sqrt(np.maximum(q2_r2 + radius[:, None, None] ** 2, 0)) +
+                     radius[:, None, None])
+        arc = 0.5 * (np.pi - alpha) * np.sum(wg * transmission(u), axis=-1)
+        hidden = 1.0 - np.sum(weight * arc, axis=1) / (np.pi * np.sum(weight, axis=1))
     # beyond the contacts the answer is exact (the quadrature's rounding would leave 1e-16)
-    return np.where(edge >= 1, 1.0, np.where(edge <= -1, 0.0, np.clip(1.0 - hidden, 0, 1)))
+    whole = edge >= 1 if transmission is None else np.zeros(edge.shape, bool)
+    return np.where(whole, 1.0, np.where(edge <= -1, 0.0, np.clip(1.0 - hidden, 0, 1)))
 
 
 def contact_times(edge_of, t_s: np.ndarray, edge: np.ndarray) -> list[tuple[str, float]]:

@@ -1,6 +1,6 @@
 """The ``sunstrip`` program's entry point: signals before and after a command.
 
-A command's own Ctrl-C and SIGTERM handling (:func:`sunstrip.cli._guarded`: one line
+A command's own Ctrl-C and SIGTERM handling (:func:`sunstrip.cli_shell.guarded`: one line
 saying what was kept, status 130 or 143) holds while its function runs. Before that, while
 the interpreter imports the CLI and its libraries, an interrupt would print the import's
 traceback (or, inside an extension's import, a broken-module error); after it, during the

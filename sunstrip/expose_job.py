@@ -36,7 +36,8 @@ from detector.noise import FRAME_BLOCK, expose_block
 from scenes.load import SceneError, detector_hash, scene_from_dict, scene_inputs
 from scenes.schema import Scene
 from sunstrip import __version__
-from sunstrip.datasets import EXPOSED, NON_FINITE, SCHEMA_VERSION, Dataset, DatasetError
+from sunstrip.datasets import EXPOSED, NON_FINITE, Dataset, DatasetError
+from sunstrip.datasets.conventions import pixel_position_mm
 from sunstrip.datasets.exposure import (
     DN_CODEC,
     FLAG_BITS,
@@ -50,7 +51,13 @@ from sunstrip.datasets.exposure import (
     variable_names,
 )
 from sunstrip.datasets.files import one_line, remove_path, write_failure
-from sunstrip.datasets.models import ccd_channels, dn_dtype, irradiance_channels, parse_exposure
+from sunstrip.datasets.models import (
+    EXPOSURE_SCHEMA_VERSION,
+    ccd_channels,
+    dn_dtype,
+    irradiance_channels,
+    parse_exposure,
+)
 from sunstrip.resources import MEMORY_SHARE, memory_available
 
 
@@ -112,7 +119,8 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
             create_store(tmp, n_frames=m.n_frames, realizations=realizations,
                          n_pixels=m.n_pixels, channels=channels, dn_dtype=dtype,
                          chunk_frames=chunk, stage_angle_deg=m.stage_angle_deg,
-                         cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec)
+                         cross_angle_deg=m.cross_angle_deg, dn_codec=dn_codec,
+                         pixel_position_mm=pixel_position_mm(m.n_pixels, scene.ccd.pitch_um))
             if on_start:
                 on_start(m.n_frames)
             try:
@@ -124,7 +132,7 @@ def run_expose(out: Path, *, realizations: int = 1, noise_seed: int = 0,
             checksum.verify()  # the frames read were frames.exr's, undamaged
             wall = time.perf_counter() - t0
             record = parse_exposure({
-                "schema_version": SCHEMA_VERSION, "kind": "sunstrip.exposure",
+                "schema_version": EXPOSURE_SCHEMA_VERSION, "kind": "sunstrip.exposure",
                 "config_hash": m.config_hash, "frames_crc32": m.frames_crc32,
                 "detector": scene.detector.model_dump(mode="json"),
                 "detector_hash": detector_hash(scene), "noise_seed": noise_seed,

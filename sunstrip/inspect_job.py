@@ -99,6 +99,8 @@ def _summary(ds: Dataset, run_dir: Path | None
         det = info["detector"]
         rows += [("exposed", f"{len(frames)} frames x {info['realizations']} realizations, "
                              f"noise seed {info['noise_seed']}, {det['noise_model']} noise")]
+        if exposure.note:  # a store of the layout before: one line, read as the current
+            rows.append(("note", exposure.note))
         for name, suffix, _, channel_angles, shown in channels:
             rows += _exposure_rows(exposure, run_dir, name, channel_angles, shown, det,
                                    len(channels) > 1, title=scene["name"])

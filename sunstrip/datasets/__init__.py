@@ -22,7 +22,8 @@ from sunstrip.datasets.files import (
 
 _LAZY = {
     "NON_FINITE": "exposure", "FLAG_BITS": "exposure",
-    "SCHEMA_VERSION": "models", "Exposure": "models", "Manifest": "models",
+    "SCHEMA_VERSION": "models", "EXPOSURE_SCHEMA_VERSION": "models", "Exposure": "models",
+    "Manifest": "models",
     "EXPOSED": "run_dir", "FRAMES": "run_dir", "MANIFEST": "run_dir", "UNITS_NOTE": "run_dir",
     "Dataset": "run_dir", "rendered_hash": "run_dir",
     "guard_outputs": "run_dir", "guard_output_dir": "run_dir", "output_locks": "run_dir",

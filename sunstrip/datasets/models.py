@@ -2,7 +2,8 @@
 
 ``manifest.json`` is a :class:`Manifest`, written by render alone; the exposure record
 (:class:`Exposure`) is the attributes of ``exposed.zarr``, written by expose alone, so no
-job patches another's file. Both carry :data:`SCHEMA_VERSION` and are validated whole on
+job patches another's file. The manifest carries :data:`SCHEMA_VERSION`, the exposure
+record :data:`EXPOSURE_SCHEMA_VERSION` (its store's layout); both are validated whole on
 open (strict types, counts that agree with each other and with the scene, hashes that
 match what they hash): a malformed or foreign file gives one line naming the file and the
 field. A manifest of the layout before schema versions (``exposed.exr`` beside it) is
@@ -32,6 +33,11 @@ from sunstrip.datasets.files import DatasetError
 
 SCHEMA_VERSION = 2
 """Version of the run-directory layout: 2 = manifest.json, frames.exr, exposed.zarr."""
+EXPOSURE_SCHEMA_VERSION = 3
+"""Version of the exposure record and of exposed.zarr's layout: 3 = index coordinates on
+every dimension and names without units (:mod:`~sunstrip.datasets.exposure_layout`); 2,
+the layout before (angles named ``stage_angle_deg``), is still read."""
+EXPOSURE_SCHEMAS_READ = (2, EXPOSURE_SCHEMA_VERSION)
 
 Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
 Crc32 = Annotated[int, Field(ge=0, lt=2**32)]
@@ -132,7 +138,7 @@ class ExposureVersions(_Record):
 class Exposure(_Record):
     """The exposure record: the attributes of ``exposed.zarr``."""
 
-    schema_version: Literal[2]
+    schema_version: Literal[EXPOSURE_SCHEMAS_READ]
     kind: Literal["sunstrip.exposure"]
     config_hash: Sha256
     frames_crc32: Crc32
@@ -234,8 +240,11 @@ def parse_manifest(data: Any, path: Path | str) -> tuple[Manifest, bool]:
 
 
 def parse_exposure(data: Any, path: Path | str) -> Exposure:
-    """Validate an exposure record (exposed.zarr's attributes)."""
-    if isinstance(data, dict) and data.get("schema_version") not in (None, SCHEMA_VERSION):
+    """Validate an exposure record (exposed.zarr's attributes), of the current schema or
+    the one before (:data:`EXPOSURE_SCHEMAS_READ`)."""
+    if isinstance(data, dict) and data.get("schema_version") not in (None,
+                                                                     *EXPOSURE_SCHEMAS_READ):
         raise DatasetError(f"{path}: schema_version: {data.get('schema_version')!r} is not "
-                           f"{SCHEMA_VERSION} (written by another sunstrip version)")
+                           f"{EXPOSURE_SCHEMA_VERSION} or {EXPOSURE_SCHEMAS_READ[0]} "
+                           "(written by another sunstrip version)")
     return _validate(Exposure, data, path)

@@ -502,7 +502,7 @@ def guard_outputs(outputs: Iterable[PathLike], *, option: str = "--out",
 #: The results directories of the jobs that write one (``--out DIR``), each known by
 #: the files only it writes there: another job's directory is refused, never mixed into.
 RESULTS_DIRS = {"reproduce": ("summary.json", "cache"), "trade": ("results.csv", "points"),
-                "optimize": ("study.db", "trials.csv")}
+                "optimize": ("study.db", "trials.csv"), "mission": ("summary.json", "series.csv")}
 
 
 def guard_output_dir(path: PathLike, job: str, *, option: str = "--out") -> None:

@@ -7,7 +7,10 @@ import weakref
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
-from sunstrip.datasets.conventions import UNITS_CF, encode_record
+import numpy as np
+
+from sunstrip.datasets.conventions import encode_record, pixel_position_mm
+from sunstrip.datasets.exposure_layout import COORDINATES
 from sunstrip.datasets.files import DatasetError, one_line
 from sunstrip.datasets.models import IRRADIANCE_UNITS
 from sunstrip.datasets.run_dir import Dataset
@@ -36,19 +39,29 @@ def to_xarray(ds: Dataset) -> xr.Dataset:
     Variables ``irradiance`` (and ``irradiance_y``) ``(frame, pixel)`` from frames.exr
     (read whole); ``dn``, ``flags`` (and ``dn_y``, ``flags_y``) ``(frame, realization,
     pixel)`` from exposed.zarr as Dask arrays, one chunk per store chunk, when exposed.
-    Attributes: the exposure record's, and the render's as ``render_*``.
+    Coordinates: an index on every dimension, ``pixel_position_mm`` (pixel), the truth
+    ``stage_angle`` and ``cross_angle`` (frame), schema 3's names and CF attributes
+    (:mod:`~sunstrip.datasets.exposure_layout`) whatever the store's schema.
+    Attributes: the exposure record's, and the render's as ``render_*``; a store of the
+    schema before adds a one-line ``note``.
     """
     import xarray as xr
 
     m = ds.manifest
     frames = ds.frames()
     exposure = ds.exposure()
-    coords = {name: ("frame", getattr(m, name), {"units": UNITS_CF["angle"]})
-              for name in ("stage_angle_deg", "cross_angle_deg")}
+    coords = {name: (COORDINATES[name][0], values, COORDINATES[name][2]) for name, values in (
+        ("frame", np.arange(m.n_frames)), ("pixel", np.arange(m.n_pixels)),
+        ("stage_angle", m.stage_angle_deg), ("cross_angle", m.cross_angle_deg),
+        ("pixel_position_mm", pixel_position_mm(m.n_pixels, m.resolved_scene.ccd.pitch_um)))}
     view = exposure.to_xarray() if exposure is not None else xr.Dataset(coords=coords)
     for name, (_, truth, _) in coords.items():
-        if exposure is not None and exposure.coordinates[name].tolist() != list(truth):
-            raise DatasetError(f"{exposure.path}/{name}: not the manifest's angles")
+        if exposure is not None and name in exposure.coordinates and \
+                exposure.coordinates[name].tolist() != list(truth):
+            raise DatasetError(f"{exposure.path}/{name}: not the manifest's "
+                               f"{'pixels' if name.startswith('pixel') else 'angles'}")
+    if "pixel_position_mm" not in view.coords:  # a schema 2 store has none
+        view = view.assign_coords(pixel_position_mm=coords["pixel_position_mm"])
     for name, pixels in frames.items():
         view[name] = (("frame", "pixel"), pixels,
                       {"units": IRRADIANCE_UNITS, "long_name": "pixel-averaged spectral "

@@ -28,6 +28,7 @@ from sunstrip.datasets.conventions import (
     pixel_position_mm,
 )
 from sunstrip.datasets.exposure import FLAG_BITS, ExposureReader
+from sunstrip.datasets.exposure_layout import COORDINATES
 from sunstrip.datasets.files import DatasetError
 from sunstrip.datasets.models import CHANNEL_SUFFIX, Manifest
 
@@ -118,13 +119,12 @@ def to_xarray(grid: Grid, when_utc: str):
                                             "long_name": "cross angle (truth)"}),
         "stage": ("stage", grid.stage_deg, {"units": UNITS_CF["angle"],
                                             "long_name": "stage angle (truth)"}),
+        # the store's attributes (exposure_layout.COORDINATES)
         "realization": ("realization", np.arange(grid.dn.shape[3]),
-                        {"units": UNITS_CF["index"], "long_name": "noise realization"}),
-        "pixel": ("pixel", np.arange(ccd.n_pixels), {"units": UNITS_CF["index"], "axis": "X",
-                                                     "long_name": "pixel index"}),
+                        COORDINATES["realization"][2]),
+        "pixel": ("pixel", np.arange(ccd.n_pixels), COORDINATES["pixel"][2]),
         "pixel_position": ("pixel", pixel_position_mm(ccd.n_pixels, ccd.pitch_um),
-                           {"units": UNITS_CF["position_mm"], "long_name": "pixel centre "
-                            "along the CCD from the optical axis"}),
+                           COORDINATES["pixel_position_mm"][2]),
     }
     data = {
         "dn": (dims5, grid.dn, {"units": UNITS_CF["dn"], "long_name": "ADC output"}),

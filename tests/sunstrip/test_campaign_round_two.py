@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from sunstrip.cli import _interrupt_behind, app
+from sunstrip.cli import app, interrupt_behind
 from sunstrip.datasets import DatasetError, read_json
 
 runner = CliRunner()
@@ -59,8 +59,8 @@ def test_an_interrupt_behind_an_import_error_is_an_interrupt():
         except KeyboardInterrupt:
             raise ImportError("Encountered an error while initializing the extension.")  # noqa: B904
     except ImportError as exc:
-        assert isinstance(_interrupt_behind(exc), KeyboardInterrupt)
-    assert _interrupt_behind(ValueError("x")) is None
+        assert isinstance(interrupt_behind(exc), KeyboardInterrupt)
+    assert interrupt_behind(ValueError("x")) is None
 
 
 def test_a_small_grid_is_refused_by_coupling_in_one_line(tmp_path, runs):

@@ -90,7 +90,7 @@ def test_an_undamaged_store_reads_in_every_reader(run, tmp_path):
         assert ds["dn"].shape == (N_FRAMES, 2, 150) and ds["dn"].values.any()
         assert CHECKSUMS not in ds.attrs
         with Dataset.open(run) as d:
-            assert ds["stage_angle_deg"].values.tolist() == d.manifest.stage_angle_deg
+            assert ds["stage_angle"].values.tolist() == d.manifest.stage_angle_deg
 
 
 @pytest.mark.parametrize("name", ["dn", "flags"])
@@ -144,7 +144,8 @@ def test_another_type_in_the_consolidated_metadata_is_refused(run, tmp_path):
     _refused(run, tmp_path, "exposed.zarr/dn: not uint16")
 
 
-@pytest.mark.parametrize("name", ["stage_angle_deg", "cross_angle_deg"])
+@pytest.mark.parametrize("name", ["stage_angle", "cross_angle", "pixel_position_mm",
+                                  "realization"])
 def test_a_deleted_coordinate_chunk_is_refused(run, tmp_path, name):
     """It once read as NaN angles."""
     (_store(run) / name / "c" / "0").unlink()
@@ -153,9 +154,9 @@ def test_a_deleted_coordinate_chunk_is_refused(run, tmp_path, name):
 
 def test_a_rewritten_coordinate_chunk_is_refused(run, tmp_path):
     """Rewritten through Zarr (a valid chunk): once gave wrong angles."""
-    array = zarr.open_array(_store(run) / "stage_angle_deg", mode="r+")
+    array = zarr.open_array(_store(run) / "stage_angle", mode="r+")
     array[:] = array[:] + 0.25
-    _refused(run, tmp_path, "stage_angle_deg/c/0: not this exposure's chunk 0")
+    _refused(run, tmp_path, "stage_angle/c/0: not this exposure's chunk 0")
 
 
 def test_a_chunk_removed_after_open_is_refused_when_read(run):
@@ -218,8 +219,9 @@ def test_too_few_chunk_checksums_are_refused(run, tmp_path):
 def test_expose_records_a_checksum_per_chunk_and_the_metadata(run):
     root = json.loads((_store(run) / "zarr.json").read_text())
     arrays = json.loads(root["attributes"][CHECKSUMS])["arrays"]
-    assert sorted(arrays) == ["cross_angle_deg", "dn", "flags", "stage_angle_deg"]
-    assert [len(arrays[n]["chunk_crc32c"]) for n in sorted(arrays)] == [1, 3, 3, 1]
+    assert sorted(arrays) == ["cross_angle", "dn", "flags", "frame", "pixel", "pixel_position_mm",
+                              "realization", "stage_angle"]
+    assert [len(arrays[n]["chunk_crc32c"]) for n in sorted(arrays)] == [1, 3, 3, 1, 1, 1, 1, 1]
     for name, checks in arrays.items():
         own = json.loads((_store(run) / name / "zarr.json").read_text())
         assert checks["metadata"] == {k: v for k, v in own.items() if k != "attributes"}
@@ -227,6 +229,6 @@ def test_expose_records_a_checksum_per_chunk_and_the_metadata(run):
     chunk = (_store(run) / "dn" / "c.2.0.0").read_bytes()
     assert int.from_bytes(chunk[-4:], "little") == arrays["dn"]["chunk_crc32c"][2]
     assert len(set(arrays["dn"]["chunk_crc32c"])) == 3
-    np.testing.assert_array_equal(zarr.open_array(_store(run) / "stage_angle_deg")[:],
+    np.testing.assert_array_equal(zarr.open_array(_store(run) / "stage_angle")[:],
                                   json.loads((run / "manifest.json").read_text())
                                   ["stage_angle_deg"])

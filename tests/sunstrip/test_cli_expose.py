@@ -77,7 +77,7 @@ def test_the_store_opens_with_plain_xarray(rendered):
     assert _expose(rendered, "--seed", "4", "--realizations", "2").exit_code == 0
     ds = xr.open_zarr(rendered / "exposed.zarr")
     assert ds["dn"].dims == ("frame", "realization", "pixel") and ds["dn"].dtype == np.uint16
-    assert ds["flags"].dtype == np.uint8 and ds["stage_angle_deg"].attrs["units"] == "degree"
+    assert ds["flags"].dtype == np.uint8 and ds["stage_angle"].attrs["units"] == "degree"
     assert ds.attrs["detector_hash"] and ds.attrs["noise_seed"] == 4
     assert np.array_equal(ds["dn"].values, load_exposed(rendered)[1])
 

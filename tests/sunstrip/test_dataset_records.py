@@ -220,7 +220,7 @@ def test_open_dataset_is_lazy_and_holds_the_reader_lock(tmp_path, runs):
         assert ds["dn"].chunks is not None and ds["dn"].dtype == np.uint16
         assert ds["flags"].dtype == np.uint8 and ds["irradiance"].dims == ("frame", "pixel")
         assert ds.attrs["realizations"] == 2 and ds.attrs["render_seed"] == 0
-        assert ds["stage_angle_deg"].shape == (300,)
+        assert ds["stage_angle"].shape == (300,)
         with pytest.raises(DatasetError, match="in use by a reader"):
             run_expose(run, realizations=1, workers=1)
     run_expose(run, realizations=1, workers=1)  # closed: free again

@@ -70,7 +70,7 @@ def test_the_store_is_cf_and_round_trips_through_netcdf(made, tmp_path):
     _, run = made
     store = xr.open_zarr(run / "exposed.zarr")
     assert store.attrs["Conventions"] == "CF-1.10" and "references" in store.attrs
-    assert {"dn", "dn_y", "stage_angle_deg"} <= set(_units_parse(store))
+    assert {"dn", "dn_y", "stage_angle", "pixel_position_mm"} <= set(_units_parse(store))
     assert store["dn"].attrs["units"] == "count"
     store.to_netcdf(tmp_path / "store.nc", engine="h5netcdf")
     with xr.open_dataset(tmp_path / "store.nc", engine="h5netcdf") as back:

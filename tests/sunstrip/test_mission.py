@@ -49,6 +49,9 @@ def cal(tmp_path_factory):
      "mission.orbit.eccentricity"),
     ("semi_major_axis_km = 42164.0", 'tle = ["1 bad", "2 bad"]', "mission.orbit.tle"),
     ("offset_deg = 0.3", 'mode = "spin"', "mission.attitude.mode"),
+    ("step_s = 10.0", "step_s = 10.0\nextinction_per_km = -0.1", "mission.extinction_per_km"),
+    ("step_s = 10.0", "step_s = 10.0\nextinction_scale_height_km = 0.0",
+     "mission.extinction_scale_height_km"),
     ("offset_deg = 0.3", "mode = \"tumble\"\ntumble_axis = [0.0, 0.0, 0.0]",
      "mission.attitude.tumble_axis"),
 ])
@@ -93,3 +96,87 @@ def test_beginning_of_life_run_gives_the_reduce_error(cal):
     sigma = np.sqrt(err.var() / n + whole["rms_arcsec"] ** 2 / whole["valid"])
     assert abs(whole["mean_arcsec"] - err.mean()) < 4 * sigma + 0.05
     assert whole["rms_arcsec"] == pytest.approx(np.sqrt(np.mean(err**2)), rel=0.3)
+
+
+def test_an_aged_sensor_gives_the_end_of_life_field(cal):
+    """With [ageing] on, the field is exposed again by the sensor aged to mission_years
+    and reduced with the same ground calibration (the same noise: the ageing alone)."""
+    scene = cal / "geo_eol.toml"
+    scene.write_text(GEO.replace("duration_s = 600.0", "duration_s = 60.0")
+                     + '[ageing]\nenabled = true\nmission_years = 15.0\nenvironment = "geo"\n')
+    out = cal / "geo_eol"
+    recal = cal / "recal.json"                  # an in-orbit calibration: another one
+    r = runner.invoke(app, ["calibrate", str(cal / "cal"), "--out", str(recal),
+                            "--estimator", "centroid"])
+    assert r.exit_code == 0, r.output
+    result = runner.invoke(app, ["mission", str(scene), "--out", str(out),
+                                 "--cal", str(cal / "cal.json"), "--recal", str(recal)])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    bol, eol = summary["field_bol"], summary["field_eol"]
+    assert eol["years"] == 15.0 and eol["dose_krad"] > 0 and eol["strips"] == bol["strips"]
+    assert eol["valid"] > 0.9 * eol["strips"]
+    assert eol["rms_arcsec"] != bol["rms_arcsec"]  # the ageing moved the errors
+    assert "end of life (15 years" in (out / "report.md").read_text()
+    again = summary["field_eol_recal"]       # the same aged strips, the other tables
+    assert again["estimator"] == "centroid" and again["strips"] == eol["strips"]
+    assert again["rms_arcsec"] != eol["rms_arcsec"]
+    html = (out / "report.html").read_text()
+    assert "re-calibrated in orbit" in html and "data:image/png;base64," in html
+
+
+def test_a_recal_without_ageing_is_one_line(cal):
+    scene = cal / "geo_young.toml"
+    scene.write_text(GEO)
+    result = runner.invoke(app, ["mission", str(scene), "--out", str(cal / "young"),
+                                 "--cal", str(cal / "cal.json"), "--recal",
+                                 str(cal / "cal.json")])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "--recal" in " ".join(result.output.split())
+
+
+LEO_EXIT = """base = "feng1987_mono"
+name = "leo_exit"
+[render]
+spp = 4
+[stray]
+earth_albedo = 0.3
+[mission]
+epoch = 2024-12-02T03:49:51Z
+duration_s = 120.0
+step_s = 10.0
+penumbra_step_s = 6.0
+extinction_per_km = 0.01
+[mission.orbit]
+tle = ["1 40697U 15028A   24337.14457616  .00000519  00000-0  21480-3 0  9998",
+       "2 40697  98.5704  48.9920 0001011  93.0957 267.0342 14.30811188493363"]
+[mission.attitude]
+offset_deg = 0.3
+"""
+
+
+def test_the_atmosphere_and_the_lit_earth_along_a_leo_sunrise(cal):
+    """Sunrise on the LEO example: the atmosphere's extinction dims the disc after the
+    geometric limb has cleared it (the penumbra reaches on); the Earth's albedo is
+    rendered at the steps whose Earth may reach the array, its added error reported."""
+    scene = cal / "leo_exit.toml"
+    scene.write_text(LEO_EXIT)
+    out = cal / "leo_exit"
+    result = runner.invoke(app, ["mission", str(scene), "--out", str(out),
+                                 "--cal", str(cal / "cal.json")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    clear = [c["t_s"] for c in summary["contacts_s"] if c["kind"] == "penumbra_exit"]
+    assert len(clear) == 1 and summary["extinction"]["reach_km"] > 100
+    pen = np.genfromtxt(out / "penumbra.csv", delimiter=",", names=True)
+    late = pen[pen["t_s"] > clear[0]]          # the limb clear of the disc, still dimmed
+    assert len(late) >= 2 and np.all((late["visible_fraction"] > 0)
+                                     & (late["visible_fraction"] < 1))
+    assert late["visible_fraction"][0] < 0.9   # grazing the lowest kilometres: tau ~ 1
+    assert np.all(np.diff(late["visible_fraction"]) > 0)
+    assert np.all(np.isfinite(late["error_arcsec"]))
+    assert summary["penumbra"]["exit"] and not summary["penumbra"]["entry"]
+    albedo = summary["albedo"]
+    assert albedo["earth_albedo"] == 0.3 and albedo["steps_in_window"] >= 1
+    assert albedo["added_error"]["strips"] == albedo["steps_in_window"]
+    assert "albedo" in (out / "report.html").read_text()
