@@ -45,10 +45,10 @@ DARK_DAMAGE_FACTOR = 1.9e5
 #: 1993's NIEL curve): the displacement damage dose of a 10 MeV equivalent fluence.
 NIEL_10MEV_MEV_CM2_G = 3.6e-3
 #: Radiation-induced optical density per cm of glass per krad(Si) at 400 nm, and the
-#: e-folding width of its fall towards the red (nm). BK7G18: the order of a cerium-
-#: stabilised BK7-type glass's 0.03 cm^-1 after 1e5 R; N-BK7: 100x, cerium's usual gain.
-#: Approximations (docs/ageing.md), not a datasheet's curve.
-GLASS_DARKENING_OD_PER_CM_KRAD = {"N-BK7": 3.4e-2, "BK7G18": 3.4e-4}
+#: e-folding width of its fall towards the red (nm). 0 (off) for both grades: no
+#: datasheet figure was found to source them (docs/ageing.md); the model stays for a
+#: user's measured coefficients.
+GLASS_DARKENING_OD_PER_CM_KRAD = {"N-BK7": 0.0, "BK7G18": 0.0}
 GLASS_DARKENING_WIDTH_NM = 150.0
 
 

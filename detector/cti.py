@@ -26,6 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from detector.cti_batch import BatchWatermarks, clock_strips
+
+#: From how many strips :func:`cti_ledger` reads them out together rather than one by one
+#: (where the batch overtakes the loop: benchmarks/ageing.py, docs/benchmarks.md).
+BATCHED_FROM_STRIPS = 32
+#: Strips read out together (a batch's state: BATCH_STRIPS x (n_pixels + 1) x 4 floats).
+BATCH_STRIPS = 1024
+
 
 @dataclass(frozen=True)
 class Trap:
@@ -312,13 +320,16 @@ def _clock_strip(strip: list[float], wm: _Watermarks, matrix: np.ndarray,
     return strip, restored, left
 
 
-def cti_ledger(charge_e: np.ndarray, model: CtiModel) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
+def cti_ledger(charge_e: np.ndarray, model: CtiModel, batched: bool | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`add_cti` with its charge ledger: (strips, restored_e, left_e).
 
     ``restored_e`` (...,): electrons the traps held when each express pass began (a
     pass starts from the traps' state stored in the previous one); ``left_e`` (...,):
     what they held when each pass ended (released after the strip has left, so lost).
+    ``batched``: read the strips out together (:mod:`detector.cti_batch`) or one after
+    another (:func:`_clock_strip`); the same numbers to the bit, the batch faster from
+    :data:`BATCHED_FROM_STRIPS` strips (the default: by the count).
     """
     x = np.asarray(charge_e, dtype=np.float64)
     if model.is_null:
@@ -327,17 +338,36 @@ def cti_ledger(charge_e: np.ndarray, model: CtiModel) -> tuple[np.ndarray, np.nd
     flat = x.reshape(-1, x.shape[-1])
     if model.readout_end == "last":
         flat = flat[:, ::-1]
-    n_rows = flat.shape[1]
+    n_strips, n_rows = flat.shape
     matrix = express_matrix(n_rows, model.express, model.prescan_pixels)
     store = store_matrix(matrix)
-    wm = _Watermarks(model.traps, model.well, n_rows + model.prescan_pixels + 1)
-    runs = [_clock_strip(row.tolist(), wm, matrix, store) for row in flat]
-    out = np.array([r[0] for r in runs]).reshape(flat.shape)
+    n_slots = n_rows + model.prescan_pixels + 1
+    if batched if batched is not None else n_strips >= BATCHED_FROM_STRIPS:
+        out, restored, left = _clock_batches(flat, model, matrix, store, n_slots)
+    else:
+        wm = _Watermarks(model.traps, model.well, n_slots)
+        runs = [_clock_strip(row.tolist(), wm, matrix, store) for row in flat]
+        out = np.array([r[0] for r in runs]).reshape(flat.shape)
+        restored, left = np.array([r[1] for r in runs]), np.array([r[2] for r in runs])
     if model.readout_end == "last":
         out = out[:, ::-1]
-    restored = np.array([r[1] for r in runs]).reshape(x.shape[:-1])
-    left = np.array([r[2] for r in runs]).reshape(x.shape[:-1])
-    return out.reshape(x.shape), restored, left
+    return out.reshape(x.shape), restored.reshape(x.shape[:-1]), left.reshape(x.shape[:-1])
+
+
+def _clock_batches(flat: np.ndarray, model: CtiModel, matrix: np.ndarray, store: np.ndarray,
+                   n_slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Strips (S, n_rows), row 0 nearest the output, read out :data:`BATCH_STRIPS` at a
+    time by :func:`detector.cti_batch.clock_strips`."""
+    n_strips = flat.shape[0]
+    out = np.empty(flat.shape)
+    restored, left = np.zeros(n_strips), np.zeros(n_strips)
+    for lo in range(0, n_strips, BATCH_STRIPS):
+        part = slice(lo, min(lo + BATCH_STRIPS, n_strips))
+        strips = flat[part].T.copy()                 # (n_rows, S): read out in place
+        wm = BatchWatermarks(model.traps, model.well, strips.shape[1], n_slots)
+        trailed, restored[part], left[part] = clock_strips(strips, wm, matrix, store)
+        out[part] = trailed.T
+    return out, restored, left
 
 
 def add_cti(charge_e: np.ndarray, model: CtiModel) -> np.ndarray:

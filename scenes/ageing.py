@@ -39,8 +39,9 @@ class Ageing(_Frozen):
         None, ge=0, le=1e14, description="10 MeV equivalent proton fluence rate "
         "(displacement damage; custom environment)")
     trap_density_per_pixel_per_1e9_p_cm2: float = Field(
-        0.2, ge=0, le=1000, description="CTI traps (all species) per 15 um x 15 um pixel per "
-        "1e9 p/cm^2 (HST ACS's growth; docs/ageing.md); scaled by pixel area")
+        0.0, ge=0, le=1000, description="CTI traps (all species) per 15 um x 15 um pixel per "
+        "1e9 p/cm^2, scaled by pixel area; 0 (off) by default: no sourced fluence maps ACS's "
+        "measured growth onto it (docs/ageing.md)")
     well_fill_power: float = Field(0.478, gt=0, le=1, description="beta of the charge "
                                    "cloud's volume V = (n / FW)^beta (HST ACS's)")
     well_notch_depth_e: float = Field(0.0, ge=0, le=1e9, description="electrons in a notch "
@@ -59,13 +60,14 @@ class Ageing(_Frozen):
                                                  "(surface) dark current growth per pixel: "
                                                  "depends on the clocking (MPP), user-given")
     hot_pixels_per_pixel_per_1e9_p_cm2: float = Field(
-        1e-3, ge=0, le=1, description="hot pixels per pixel per 1e9 p/cm^2 (illustrative; "
-        "docs/ageing.md)")
+        0.0, ge=0, le=1, description="hot pixels per pixel per 1e9 p/cm^2; 0 (off) by "
+        "default: no sourced rate (docs/ageing.md)")
     hot_pixel_mean_e_per_s: float = Field(2.0e4, ge=0, le=1e12, description="mean of the "
                                           "exponential distribution of a hot pixel's "
                                           "excess dark current")
-    prnu_drift_per_krad: float = Field(1e-3, ge=0, le=1, description="fractional growth "
-                                       "of the PRNU's deviations per krad(Si) (illustrative)")
+    prnu_drift_per_krad: float = Field(0.0, ge=0, le=1, description="fractional growth "
+                                       "of the PRNU's deviations per krad(Si); 0 (off) by "
+                                       "default: no sourced figure (docs/ageing.md)")
 
     @model_validator(mode="after")
     def _custom_rates(self) -> Ageing:

@@ -178,9 +178,12 @@ class _Chunks:
         else:
             ctx = mp.get_context("fork")
             barrier = ctx.Barrier(n_workers, timeout=600)
+            before = set(mp.active_children())
             self.pool = ctx.Pool(n_workers, _start_worker, (*init, lock, barrier))
-            # the pool's own processes: any that ends before the pool is closed was killed
-            self.procs = list(self.pool._pool)
+            # the pool's own processes (the children it started; the pool neither replaces
+            # a worker before the first chunk nor starts other processes): any that ends
+            # before the pool is closed was killed
+            self.procs = [p for p in mp.active_children() if p not in before]
 
     def run(self, tasks, progress) -> None:
         """Expose every task's chunk; return once every chunk is written."""

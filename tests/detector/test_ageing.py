@@ -45,12 +45,20 @@ def test_no_ageing_reproduces_todays_exposures_bit_for_bit(scene):
         assert np.array_equal(a, b)
 
 
-def test_each_effect_grows_with_dose():
+#: Coefficients for the mechanism only (the defaults of the unsourced ones are 0, off:
+#: docs/ageing.md); test inputs, not estimates.
+MECHANISM = {"ageing.hot_pixels_per_pixel_per_1e9_p_cm2": 1e-3,
+             "ageing.trap_density_per_pixel_per_1e9_p_cm2": 0.2,
+             "ageing.prnu_drift_per_krad": 1e-3}
+
+
+def test_each_effect_grows_with_dose(monkeypatch):
+    monkeypatch.setattr(ag, "GLASS_DARKENING_OD_PER_CM_KRAD", {"N-BK7": 3e-2, "BK7G18": 3e-4})
     years = (1.0, 5.0, 15.0)
     dark, hot, prnu, glass, stab, trail = [], [], [], [], [], []
     base = conversion(SCENE.operating_detector, SCENE.ccd, SCENE.sun.wavelength_nm)
     for y in years:
-        sc = _aged(y, **{"ageing.hot_pixels_per_pixel_per_1e9_p_cm2": 1e-3})
+        sc = _aged(y, **MECHANISM)
         dose, fluence = ag.exposure_dose(sc.ageing)
         dark.append(ag.dark_growth_e_per_s(sc.ageing, sc.ccd, dose, fluence))
         hot.append(np.count_nonzero(ag.hot_pixels_e_per_s(sc.ageing, 150, fluence, 1)))
@@ -68,6 +76,19 @@ def test_each_effect_grows_with_dose():
     assert hot[0] <= hot[1] <= hot[2] and hot[2] > hot[0]
     assert 1.0 > glass[0] > glass[1] > glass[2]
     assert all(s > g for s, g in zip(stab, glass, strict=True))  # cerium: less darkening
+
+
+def test_unsourced_effects_are_off_by_default():
+    sc = _aged(15.0)
+    dose, fluence = ag.exposure_dose(sc.ageing)
+    assert dose > 0 and fluence > 0
+    assert not np.any(ag.hot_pixels_e_per_s(sc.ageing, 150, fluence, 1))
+    prnu = np.array([0.9, 1.1])
+    assert np.array_equal(ag.drifted_prnu(prnu, sc.ageing, dose), prnu)
+    assert float(ag.glass_transmittance(sc.lens, 450.0, dose)) == 1.0
+    conv = _conv(sc)
+    assert conv.cti is None                               # no traps by default
+    assert ag.dark_growth_e_per_s(sc.ageing, sc.ccd, dose, fluence) > 0  # Srour: sourced
 
 
 def test_hot_pixels_are_seeded_and_accumulate():

@@ -32,6 +32,33 @@ def test_trail_equals_arcticpy_reference(case):
     np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.parametrize("case", [c for c in REFERENCE["cases"] if c["express"] > 0],
+                         ids=[f"{c['strip']}-x{c['express']}-{c['readout_end']}"
+                              for c in REFERENCE["cases"] if c["express"] > 0])
+def test_batched_readout_equals_the_reference_for_every_strip(case):
+    """All three reference strips read out together, each row against the one-strip loop
+    and (its own) against arcticpy's reference: to the bit."""
+    strips = np.array([REFERENCE["strips"][k] for k in ("rendered", "packet", "faint")])
+    model = _model(case)
+    batch = cti_ledger(strips, model, batched=True)
+    loop = cti_ledger(strips, model, batched=False)
+    for ours, theirs in zip(batch, loop, strict=True):
+        assert np.array_equal(ours, theirs)
+    row = ("rendered", "packet", "faint").index(case["strip"])
+    assert np.array_equal(batch[0][row], np.array(case["trailed_e"]))
+
+
+def test_batched_ledger_closes_with_every_transfer():
+    rng = np.random.default_rng(4)
+    strips = rng.exponential(2e3, (5, 40)) * (rng.random((5, 40)) < 0.5)
+    model = CtiModel((Trap(3.0, 0.74), Trap(8.0, 7.7)), Well(2e4, 0.0, 0.478),
+                     readout_end="first", prescan_pixels=2, express=0)
+    out, restored, left = cti_ledger(strips, model, batched=True)
+    assert np.array_equal(out, cti_ledger(strips, model, batched=False)[0])
+    np.testing.assert_allclose(out.sum(axis=1), strips.sum(axis=1) + restored - left,
+                               rtol=1e-13)
+
+
 def test_trail_equals_arcticpy_when_importable():
     ac = pytest.importorskip("arcticpy")
     case = REFERENCE["cases"][0]
