@@ -4,7 +4,8 @@ The study (default ``examples/optimize_wide_field.toml``: six continuous paramet
 smallest head with <= 2" over >= +-1.5 deg, which the paper's design does not meet) runs
 on ``sunstrip optimize``; then a product grid of the same parameters over the same bounds,
 with at least as many points as the search's analytic trials (3 levels for the first
-three parameters, 2 for the rest: 216 points for six), runs on ``sunstrip trade`` with the
+three parameters, 2 for the rest, every choice of a categorical one: 648 points for the
+example's six and its estimator), runs on ``sunstrip trade`` with the
 same settings; the grid's best feasible point (if any) is rendered too. Both in the same
 run, from empty directories, printed side by side.
 

@@ -16,6 +16,7 @@ import logging
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -198,7 +199,10 @@ def cluster_client(workers: int, scheduler: str | None) -> Iterator[Any]:
         return
     import dask
 
-    with dask.config.set(local_worker_config()):
+    with dask.config.set(local_worker_config()), warnings.catch_warnings():
+        # the scheduler's HTTP server (health, metrics: no dashboard) takes port 8787 or,
+        # where another cluster has it, any other, with a warning on the user's terminal
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
         try:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.CRITICAL,

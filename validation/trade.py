@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroid.estimators import NO_SUN, SATURATED
-from centroid.registry import EstimatorSpec, estimate
+from centroid.registry import NEEDS_REFERENCE, EstimatorSpec, Reference, estimate
 from detector.model import conversion, signal_dn
 from detector.noise import expose_frames
 from scenes import sun as sunlib
@@ -113,14 +113,16 @@ def analytic_strips(scene: Scene, angles_rad: np.ndarray, spp: int = 0,
     ).astype(np.float32)
 
 
-def s_curve_pp_px(s_irr: np.ndarray, s_angle_rad: np.ndarray, spec: EstimatorSpec) -> float:
-    """Peak to peak (px) of the estimator's error over one pixel, noise-free.
+def s_curve_pp_px(s_irr: np.ndarray, s_angle_rad: np.ndarray, spec: EstimatorSpec,
+                  reference: Reference | None = None) -> float:
+    """Peak to peak (px) of the estimator's error over one pixel, noise-free (``reference``:
+    the template of the estimators that fit one).
 
     The truth is :func:`validation.cases.method_error`'s straight line through the
     zero-threshold centroid; for the thresholded centroid this is its S-curve.
     """
     truth = cases.method_error(s_irr, s_angle_rad, thresholds=(0.0,)).position_px
-    pos = estimate(spec, np.asarray(s_irr, np.float64)).position_px
+    pos = estimate(spec, np.asarray(s_irr, np.float64), reference=reference).position_px
     return float(np.ptp(pos - truth))
 
 
@@ -210,6 +212,7 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     thr = spec.threshold_fraction if spec.threshold_fraction is not None else 0.1
     physical = scene.detector.noise_model == "physical"
     cal, test, fixed = ps.cal, ps.test, ps.fixed
+    reference = _reference(cal, spec)
     rand = cases.random_error(fixed, ps.derivative, ps.fixed_deg, scene,
                               deltas=(scene.detector.paper_delta,), realizations=st.realizations,
                               threshold_fraction=thr, include_physical=physical)
@@ -228,12 +231,13 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
                                       realizations=st.sweep_realizations)
     test_dn, test_flags = expose_frames(test, conv, noise_seed=2,
                                         realizations=st.sweep_realizations)
+    usable = (reference is not None or spec.name not in NEEDS_REFERENCE) \
+        and _calibratable(cal_dn, cal_flags, spec, reference)
     exp = experiment.paper_experiment(cal_dn, cal_flags, ps.cal_angle_rad, test_dn, test_flags,
-                                      ps.test_angle_rad, scene, spec=spec,
+                                      ps.test_angle_rad, scene, spec=spec, reference=reference,
                                       segment_arcmin=st.segment_arcmin,
                                       field="untruncated" if spec.name in EDGE_ESTIMATORS
-                                      else "whole") \
-        if _calibratable(cal_dn, cal_flags, spec) else None
+                                      else "whole") if usable else None
     sigma_px, crlb_px = mean(paper, "sigma_px"), mean(paper, "crlb_px")
     budget_px = mean(phys, "exact_px") if physical else mean(paper, "a6_px")
     central = CENTRAL_FRACTION * half
@@ -250,7 +254,9 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
         "crlb_sigma_arcsec": crlb_px * px, "efficiency": ratio(crlb_px, sigma_px) ** 2,
         "physical_sigma_arcsec": mean(phys, "sigma_px") * px,
         "physical_predicted_sigma_arcsec": mean(phys, "exact_px") * px,
-        "s_curve_pp_arcsec": s_curve_pp_px(ps.s_curve, ps.s_angle_rad, spec) * px,
+        "s_curve_pp_arcsec": (s_curve_pp_px(ps.s_curve, ps.s_angle_rad, spec, reference) * px
+                              if reference is not None or spec.name not in NEEDS_REFERENCE
+                              else math.nan),
         "central_field_deg": central,
         **experiment_figures(exp, central, px),
         "budget_sigma_arcsec": budget_px * px,
@@ -259,9 +265,21 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     return {k: figures[k] for k in FIGURES}
 
 
-def _calibratable(dn, flags, spec: EstimatorSpec) -> bool:
+def _reference(cal: np.ndarray, spec: EstimatorSpec) -> Reference | None:
+    """The noise-free template of an estimator that fits one (truncation_aware, template,
+    phase), from the point's own calibration strips, as ``reproduce`` makes it; None for
+    the others, and where fewer than two strips hold the whole image."""
+    if spec.name not in NEEDS_REFERENCE:
+        return None
+    try:
+        return experiment.reference_from_frames(np.asarray(cal, np.float64))
+    except ValueError:
+        return None
+
+
+def _calibratable(dn, flags, spec: EstimatorSpec, reference: Reference | None = None) -> bool:
     """At least 4 calibration angles give a position (not saturated, Sun present)."""
-    est = estimate(spec, np.asarray(dn, np.float64), saturated=flags)
+    est = estimate(spec, np.asarray(dn, np.float64), saturated=flags, reference=reference)
     return int(((est.flag & (NO_SUN | SATURATED)) == 0).any(axis=1).sum()) >= 4
 
 

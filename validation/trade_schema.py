@@ -37,7 +37,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from centroid.registry import NEEDS_REFERENCE, EstimatorSpec
+from centroid.registry import EstimatorSpec
 from scenes.load import SceneError, _one_line, load_scene, replace, resolve_base, scene_inputs
 from scenes.schema import Scene
 
@@ -215,9 +215,6 @@ def _estimator(path: Path, values: dict[str, Any], where: str) -> EstimatorSpec:
         spec = EstimatorSpec(**values)
     except (TypeError, ValueError) as exc:
         raise StudyError(f"{path}: {where}: estimator.{exc}") from exc
-    if spec.name in NEEDS_REFERENCE:
-        raise StudyError(f"{path}: {where}: estimator.name: {spec.name!r} needs a noise-free "
-                         "reference, not offered in trade studies")
     return spec
 
 

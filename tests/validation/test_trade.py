@@ -88,7 +88,6 @@ def test_shipped_studies_plan(name):
     ('[vary]\n"render.spp" = [4]', "vary.render.spp: cannot be varied"),
     ('[vary]\n"detector.prnu_fraction" = [0.1, 0.9]', "detector.prnu_fraction"),
     ('[vary]\n"estimator.threshold_fraction" = [0.1, 1.5]', "threshold_fraction: 1.5"),
-    ('[vary]\n"estimator.name" = ["template"]', "needs a noise-free reference"),
     ('[vary]\n"ccd.pitch_um" = []', "vary.ccd.pitch_um: empty list"),
     ("[vary]\n", "empty grid"),
     ('combine = "zip"\n[vary]\n"ccd.pitch_um" = [1.0, 2.0]\n"ccd.n_pixels" = [100]',
@@ -207,3 +206,16 @@ def test_the_max_error_spread_is_half_the_range_of_the_realizations_maxima():
     assert exp.max_error() == 3.0 and exp.max_error_spread() == 0.5  # (3 - 2) / 2
     one = Experiment(np.zeros(3), cal[:, :1], cal[:, :1], np.zeros((3, 1), bool), 5.0, 3)
     assert np.isnan(one.max_error_spread())
+
+
+@pytest.mark.parametrize("name", ["truncation_aware", "template"])
+def test_the_estimators_that_fit_a_template_are_offered_and_take_the_points_own(name):
+    """A trade point makes their template from its own noise-free calibration strips, as
+    reproduce does; on the paper's design they calibrate the truncated ends the centroid
+    cannot (a design search that cannot choose them misses designs that meet 2")."""
+    scene = load_scene("feng1987_mono")
+    base = evaluate_point(scene, EstimatorSpec(), TINY, analytic_strips)
+    figs = evaluate_point(scene, EstimatorSpec(name=name), TINY, analytic_strips)
+    assert all(math.isfinite(figs[k]) for k in ("calibrated_max_error_arcsec",
+                                               "s_curve_pp_arcsec", "calibrated_3sigma_arcsec"))
+    assert figs["calibrated_max_error_arcsec"] < base["calibrated_max_error_arcsec"]
