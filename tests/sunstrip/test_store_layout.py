@@ -143,3 +143,23 @@ def test_a_schema_2_store_is_read_with_the_same_numbers(exposed, tmp_path):
     result = runner.invoke(app, ["inspect", str(old)])
     assert result.exit_code == 0, result.output
     assert result.output.count("│ note ") == 1 and "stage_angle_deg" in result.output
+
+
+def test_error_model_reads_a_schema_2_store_as_the_new_one(exposed, tmp_path):
+    """error-model's tables from a schema-2 store equal those from the same exposure in
+    schema 3 (the model's source split held out, written with --force where it fails)."""
+    old = tmp_path / "old"
+    shutil.copytree(exposed, old)
+    to_schema_2(old / "exposed.zarr")
+    cal = tmp_path / "cal.json"
+    assert runner.invoke(app, ["calibrate", str(exposed), "--out", str(cal)]).exit_code == 0
+    models = {}
+    for name, run in (("new", exposed), ("old", old)):
+        out = tmp_path / f"{name}.json"
+        result = runner.invoke(app, ["error-model", str(run), "--cal", str(cal), "--force",
+                                     "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        models[name] = json.loads(out.read_text())
+    assert set(models["new"]["axes"]) == {"x"}
+    assert models["old"]["axes"] == models["new"]["axes"]
+    assert models["old"]["validation"]["axes"] == models["new"]["validation"]["axes"]
