@@ -208,7 +208,7 @@ def _figure(image: Image, figures_dir: Path) -> str:
     try:
         data = path.read_bytes()
     except OSError as e:
-        raise ValueError(f"{path}: cannot embed the figure ({e.strerror or e})") from None
+        raise ValueError(f"{path}: cannot embed the figure ({e.strerror or e})") from e
     if not data.startswith(b"\x89PNG\r\n\x1a\n"):
         raise ValueError(f"{path}: not a PNG file")
     return _FIGURE.render(image=image, data=base64.b64encode(data).decode("ascii"))

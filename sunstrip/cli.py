@@ -11,22 +11,14 @@ each with one line saying what was kept (what was finished is). The rules are
 
 from __future__ import annotations
 
-import signal
 import sys
 
 import sunstrip.cli_data
 import sunstrip.cli_reduce
 import sunstrip.cli_studies  # noqa: F401  (the commands register on the app)
-from sunstrip.cli_shell import app, interrupt_behind
+from sunstrip.cli_shell import app, command_signals, interrupt_behind
 
 __all__ = ["app", "command_signals", "interrupt_behind", "main"]
-
-
-def command_signals() -> None:
-    """Ctrl-C raises KeyboardInterrupt again (Python's own handler), for the commands'
-    handling; SIGTERM keeps the caller's handler outside a command and is taken while
-    each command runs (:func:`sunstrip.cli_shell.sigterm_as_interrupt`)."""
-    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def main() -> None:  # pragma: no cover - entry point

@@ -167,6 +167,13 @@ def sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+def command_signals() -> None:
+    """Ctrl-C raises KeyboardInterrupt again (Python's own handler), for the commands'
+    handling; SIGTERM keeps the caller's handler outside a command and is taken while
+    each command runs (:func:`sigterm_as_interrupt`)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _os_message(exc: OSError) -> str:
     """One line for an operating-system error: the file, the reason."""
     from sunstrip.datasets.files import temp_target

@@ -22,6 +22,7 @@ from detector.noise import expose_frames
 from scenes.mission import Mission
 from scenes.schema import Scene
 from scenes.units import ARCSEC
+from sunstrip.reduce_job import reduction_for
 from validation.mission import error_stats
 
 
@@ -100,9 +101,7 @@ def reduce_strips(job: Job, strips: np.ndarray, truth_rad: np.ndarray, seed: int
     if conv is None:
         conv = conversion(scene.detector, scene.ccd, scene.sun.wavelength_nm)
     dn, pix = expose_frames(strips, conv, noise_seed=seed, realizations=realizations)
-    scale = scene.source_semidiameter_arcsec / (cal.meta.get("semidiameter_arcsec")
-                                                or scene.source_semidiameter_arcsec)
-    est = cal.reduction.for_disc(scale).positions(dn.astype(np.float32), pix)
+    est = reduction_for(cal, scene).positions(dn.astype(np.float32), pix)
     angle = cal(est)
     bad = (est.flag & ~np.uint8(TRUNCATED)) > 0           # all but "truncated" refuse
     return np.where(bad, np.nan, (angle - truth_rad[:, None]) / ARCSEC), est.flag

@@ -301,6 +301,13 @@ def check_belongs(label: str, recorded: Mapping, *, scene: Scene, run: Path | st
                            f"units){hint}")
 
 
+def reduction_for(cal: StageCalibration, scene: Scene) -> Reduction:
+    """``cal``'s reduction with its template stretched to ``scene``'s solar disc (the disc
+    the calibration recorded; null or absent: not recorded, taken as the scene's)."""
+    own = scene.source_semidiameter_arcsec
+    return cal.reduction.for_disc(own / (cal.meta.get("semidiameter_arcsec") or own))
+
+
 def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorSpec,
                   field: str = "whole") -> tuple[Experiment, np.ndarray, np.ndarray]:
     """Every strip's error (arcsec) as an :class:`Experiment`, and positions and flags.
@@ -310,10 +317,7 @@ def reduce_strips(strips: Strips, cal: StageCalibration | None, spec: EstimatorS
     and the lens model. ``field = "untruncated"`` leaves truncated images out.
     """
     if cal is not None:
-        scale = strips.scene.source_semidiameter_arcsec \
-            / (cal.meta.get("semidiameter_arcsec")  # null or absent: not recorded
-               or strips.scene.source_semidiameter_arcsec)
-        reduction = cal.reduction.for_disc(scale)
+        reduction = reduction_for(cal, strips.scene)
     else:
         reduction = _reduction(strips, spec)
     n, k = strips.n_frames, strips.realizations

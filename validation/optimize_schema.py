@@ -33,7 +33,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -50,6 +49,7 @@ from validation.trade_schema import (
     _flatten,
     check_key,
     make_point,
+    read_study_toml,
 )
 
 SAMPLERS = ("tpe", "nsga2")
@@ -208,14 +208,7 @@ class OptimizePlan:
 
 def read_optimize_study(path: Path) -> OptimizeStudy:
     """Read and validate the file's structure (not yet its scenes)."""
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise StudyError(f"{path}: no such study file") from err
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StudyError(f"{path}: cannot read ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from exc
+    data = read_study_toml(path)
     if isinstance(data.get("fixed"), dict):
         data["fixed"] = _flatten(data["fixed"])
     if isinstance(data.get("parameters"), dict):

@@ -213,6 +213,8 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
     physical = scene.detector.noise_model == "physical"
     cal, test, fixed = ps.cal, ps.test, ps.fixed
     reference = _reference(cal, spec)
+    # an estimator that fits a template has none where no strip holds the whole image
+    runs = reference is not None or spec.name not in NEEDS_REFERENCE
     rand = cases.random_error(fixed, ps.derivative, ps.fixed_deg, scene,
                               deltas=(scene.detector.paper_delta,), realizations=st.realizations,
                               threshold_fraction=thr, include_physical=physical)
@@ -231,8 +233,7 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
                                       realizations=st.sweep_realizations)
     test_dn, test_flags = expose_frames(test, conv, noise_seed=2,
                                         realizations=st.sweep_realizations)
-    usable = (reference is not None or spec.name not in NEEDS_REFERENCE) \
-        and _calibratable(cal_dn, cal_flags, spec, reference)
+    usable = runs and _calibratable(cal_dn, cal_flags, spec, reference)
     exp = experiment.paper_experiment(cal_dn, cal_flags, ps.cal_angle_rad, test_dn, test_flags,
                                       ps.test_angle_rad, scene, spec=spec, reference=reference,
                                       segment_arcmin=st.segment_arcmin,
@@ -255,8 +256,7 @@ def _figures(scene: Scene, spec: EstimatorSpec, st: Settings,
         "physical_sigma_arcsec": mean(phys, "sigma_px") * px,
         "physical_predicted_sigma_arcsec": mean(phys, "exact_px") * px,
         "s_curve_pp_arcsec": (s_curve_pp_px(ps.s_curve, ps.s_angle_rad, spec, reference) * px
-                              if reference is not None or spec.name not in NEEDS_REFERENCE
-                              else math.nan),
+                              if runs else math.nan),
         "central_field_deg": central,
         **experiment_figures(exp, central, px),
         "budget_sigma_arcsec": budget_px * px,

@@ -135,16 +135,21 @@ def _json_value(value: Any) -> Any:
     return value.isoformat() if isinstance(value, datetime.date) else value
 
 
-def read_study(path: Path) -> Study:
-    """Read and validate the study file's structure (not yet its points)."""
+def read_study_toml(path: Path) -> dict[str, Any]:
+    """A study file's TOML (a trade's or a design search's), or one line naming it."""
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError as err:
         raise StudyError(f"{path}: no such study file") from err
     except (OSError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path}: cannot read ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: not valid TOML ({exc})") from exc
+
+
+def read_study(path: Path) -> Study:
+    """Read and validate the study file's structure (not yet its points)."""
+    data = read_study_toml(path)
     for table in ("vary", "fixed"):
         if isinstance(data.get(table), dict):
             data[table] = _flatten(data[table])

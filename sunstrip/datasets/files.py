@@ -105,13 +105,18 @@ def remove_stale_temps(directory: Path, target: str | None = None, *,
     return removed
 
 
-def fsync_directory(path: Path) -> None:
-    """fsync a directory (its entries: names created or renamed in it)."""
+def fsync_path(path: Path) -> None:
+    """fsync a file already closed, or a directory (its entries: names created or renamed
+    in it)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+fsync_directory = fsync_path
+"""fsync a directory: the name its callers read as what they do."""
 
 
 def fsync_tree(root: Path, skip: Callable[[str], bool] = lambda name: False) -> int:

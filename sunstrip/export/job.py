@@ -15,6 +15,7 @@ from pathlib import Path
 from sunstrip.datasets import Dataset, DatasetError, guard_outputs
 from sunstrip.datasets.files import (
     fsync_directory,
+    fsync_path,
     fsync_tree,
     remove_path,
     remove_stale_temps,
@@ -72,7 +73,7 @@ def _netcdf(grid, tmp: Path, when: str, seed: int) -> list[str]:
 
     to_xarray(grid, when).to_netcdf(tmp, engine="h5netcdf", format="NETCDF4",
                                     encoding={"dn": {"zlib": True}, "flags": {"zlib": True}})
-    _fsync(tmp)
+    fsync_path(tmp)
     return [tmp.name]
 
 
@@ -81,7 +82,7 @@ def _fits(grid, tmp: Path, when: str, seed: int) -> list[str]:
 
     hdus = hdu_list(grid, when)
     hdus.writeto(tmp, output_verify="exception")
-    _fsync(tmp)
+    fsync_path(tmp)
     return [hdu.name for hdu in hdus]
 
 
@@ -94,14 +95,6 @@ def _pyxel(grid, tmp: Path, when: str, seed: int) -> list[str]:
         write_durable(tmp / name, data)
     fsync_tree(tmp)
     return sorted(files)
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 _WRITERS = {"netcdf": _netcdf, "fits": _fits, "pyxel": _pyxel}
